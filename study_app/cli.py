@@ -1,4 +1,4 @@
-"""The `study-app` command: serve, demo, db, user, allocation, verify-log, backup (and analyze)."""
+"""The `study-app` command: serve, demo, db, user, participant, allocation, verify-log, backup (and analyze)."""
 
 from __future__ import annotations
 
@@ -97,6 +97,24 @@ def cmd_user(args: argparse.Namespace, settings: Settings) -> int:
         else:  # list
             for user in service.list_experimenters(db):
                 print(f"{user.username}\t{user.role}\t{'active' if user.active else 'disabled'}")
+    return 0
+
+
+def cmd_participant(args: argparse.Namespace, settings: Settings) -> int:
+    from study_app.studies import service
+
+    if not args.yes:
+        raise CliError(f"Deleting {args.code}'s personal data cannot be undone: add --yes to do it.")
+    with _session(settings) as db:
+        try:
+            study = service.get_study(db, slug=args.study)
+            participant = service.get_participant(db, study=study, code=args.code)
+            counts = service.delete_participant(db, settings, participant=participant, actor="cli")
+        except ValueError as exc:  # unknown study or participant, deleted already, block running
+            raise CliError(str(exc)) from exc
+    print(f"Deleted the personal data of {args.code} in {args.study!r}: "
+          + ", ".join(f"{value} {name.replace('_', ' ')}" for name, value in counts.items())
+          + ". The code stays as a tombstone; the event log is intact.")
     return 0
 
 
@@ -209,6 +227,16 @@ def build_parser() -> argparse.ArgumentParser:
     add.add_argument("--generate", action="store_true", help="generate the password instead of prompting")
     user_sub.add_parser("list")
     user.set_defaults(func=cmd_user)
+
+    participant = sub.add_parser("participant", help="participants (delete: consent withdrawn)")
+    participant_sub = participant.add_subparsers(dest="participant_command", required=True)
+    delete = participant_sub.add_parser(
+        "delete", help="delete a participant's personal data (recordings, answers, demographics, pairings)"
+    )
+    delete.add_argument("study", help="study slug")
+    delete.add_argument("code", help="participant code")
+    delete.add_argument("--yes", action="store_true", help="really delete (it cannot be undone)")
+    participant.set_defaults(func=cmd_participant)
 
     demo = sub.add_parser("demo", help="create the demo study from the paper preset")
     demo.add_argument("--first-run", action="store_true", help="also create the first admin if there is none")

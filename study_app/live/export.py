@@ -86,7 +86,11 @@ def export_gestures(db: Session, settings: Any, *, study_slug: str, out: str | P
         raise ValueError("pre_s and post_s must not be negative and must span some time")
     study = get_study(db, slug=study_slug)
     rows, pose = [], {}
-    participants = db.scalars(select(Participant).where(Participant.study_id == study.id).order_by(Participant.id))
+    from study_app.studies.service import DELETED
+
+    # A deleted participant (consent withdrawn) has no recordings left; left out here all the same.
+    participants = db.scalars(select(Participant).where(Participant.study_id == study.id,
+                                                        Participant.status != DELETED).order_by(Participant.id))
     for participant in participants:
         for stem in privacy.list_recordings(settings, study_slug=study.slug, participant_code=participant.code):
             recording = Recording.load(stem)

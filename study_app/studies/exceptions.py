@@ -12,3 +12,7 @@ class ParticipantNotFound(StudyError):
 
 class StudyConflict(StudyError):
     pass
+
+
+class ParticipantBusy(StudyConflict):
+    """The participant's block is running: their data is still being written."""

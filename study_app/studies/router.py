@@ -5,10 +5,10 @@ from typing import Annotated
 from fastapi import APIRouter, Form, Request, UploadFile
 from fastapi.responses import RedirectResponse, Response
 
-from study_app.auth.dependencies import CsrfChecked, CurrentExperimenter, StudyWriter
+from study_app.auth.dependencies import Admin, CsrfChecked, CurrentExperimenter, StudyWriter
 from study_app.db import DbSession
 from study_app.studies import service
-from study_app.studies.exceptions import StudyError
+from study_app.studies.exceptions import ParticipantBusy, StudyError
 from study_app.templating import render
 
 router = APIRouter()
@@ -80,7 +80,8 @@ async def create_from_yaml(
 @router.get("/studies/{slug}")
 def study_page(request: Request, db: DbSession, user: CurrentExperimenter, slug: str) -> Response:
     study = service.get_study(db, slug=slug)
-    return render(request, "studies/detail.html", study=study, balance=service.order_balance(study))
+    return render(request, "studies/detail.html", study=study, balance=service.order_balance(study),
+                  notice=request.session.pop("study_notice", None))
 
 
 @router.post("/studies/{slug}/participants", dependencies=[CsrfChecked])
@@ -158,3 +159,45 @@ def exclude(
             participant=participant,
         )
     return RedirectResponse(f"/studies/{slug}/participants/{code}", status_code=303)
+
+
+@router.post("/studies/{slug}/participants/{code}/delete", dependencies=[CsrfChecked])
+def delete_participant(
+    request: Request,
+    db: DbSession,
+    user: Admin,
+    slug: str,
+    code: str,
+    confirm: Annotated[str, Form()] = "",
+) -> Response:
+    """Admins only, confirmed by typing the code: erase the participant's personal data (audited)."""
+    study = service.get_study(db, slug=slug)
+    participant = service.get_participant(db, study=study, code=code)  # unknown: 404, nothing touched
+    live = getattr(request.app.state, "live", None)
+    try:
+        if confirm.strip() != participant.code:
+            raise StudyError(f"Type the participant code {participant.code} to confirm; nothing was deleted.")
+        if live is not None and any(b.id in live.sessions for b in participant.blocks):
+            # A recording being written would come back after its folder is deleted.
+            raise ParticipantBusy(f"The camera of {participant.code}'s block is on: stop it first. "
+                                  "Nothing was deleted.")
+        counts = service.delete_participant(
+            db, request.app.state.settings, participant=participant, actor=user.username, experimenter_id=user.id
+        )
+    except StudyError as exc:
+        db.rollback()
+        study = service.get_study(db, slug=slug)
+        return render(
+            request,
+            "studies/detail.html",
+            status_code=409 if isinstance(exc, ParticipantBusy) else 400,
+            error=str(exc),
+            study=study,
+            balance=service.order_balance(study),
+        )
+    request.session["study_notice"] = (
+        f"Deleted the personal data of {participant.code}: {counts['recording_files']} recording files, "
+        f"{counts['responses']} questionnaire responses ({counts['answers']} answers), "
+        f"{counts['device_pairings']} device pairings. The code stays as a tombstone."
+    )
+    return RedirectResponse(f"/studies/{slug}", status_code=303)

@@ -8,19 +8,25 @@ import re
 from importlib import resources
 from typing import Any
 
-from sqlalchemy import select
+from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session, selectinload
 
 from study_app.audit import record_audit
 from study_app.clock import utcnow
+from study_app.live import privacy
+from study_app.questionnaire.models import Answer, DevicePairing, Response
 from study_app.studies import allocation
-from study_app.studies.exceptions import ParticipantNotFound, StudyConflict, StudyNotFound
+from study_app.studies.exceptions import ParticipantBusy, ParticipantNotFound, StudyConflict, StudyNotFound
 from study_app.studies.models import Block, Condition, Participant, Study, Trial
 from study_app.studies.schemas import StudyDesign
 from study_app.wizard.eventlog import append_event
 from study_app.yamlfile import load_yaml_model
 
 PRESETS_PACKAGE = "study_app.studies.presets"
+# The status of a participant whose personal data was deleted (consent withdrawn): the row stays as a
+# tombstone (code, slot, condition order) so the allocation table and the event log's chain hold.
+DELETED = "deleted"
+DELETED_REASON = "consent withdrawn: personal data deleted"
 
 
 def list_presets() -> list[str]:
@@ -246,6 +252,74 @@ def exclude_participant(
     )
     db.commit()
     return participant
+
+
+def delete_participant(
+    db: Session, settings: Any, *, participant: Participant, actor: str, experimenter_id: int | None = None
+) -> dict[str, int]:
+    """Withdrawal of consent: erase the participant's personal data, keep a tombstone; audited.
+
+    Deleted: their recordings (video, landmarks, metadata, in the data dir), questionnaire responses
+    and answers, demographics, device pairings, the free-text trial notes and exclusion reason. Kept:
+    the participant row (code, slot, condition order, status "deleted") and their blocks and trials,
+    so the allocation table stays valid, and the pseudonymous rows of the hash-chained event log
+    (deleting them would break the chain the log exists for). The participant is also flagged
+    excluded, so every report and export that leaves excluded participants out leaves them out, and
+    their slot goes to the next registration as an excluded participant's does. Returns the counts.
+    """
+    if participant.status == DELETED:
+        raise StudyConflict(f"Participant {participant.code} was deleted already: nothing is left to delete.")
+    running = [b.period for b in participant.blocks if b.status == "running"]
+    if running:
+        raise ParticipantBusy(
+            f"Part {running[0]} of {participant.code} is running: complete it in the console first "
+            "(its data is still being written). Nothing was deleted."
+        )
+    study = participant.study
+    responses = select(Response.id).where(Response.participant_id == participant.id)
+    counts = {
+        "answers": db.scalar(select(func.count()).select_from(Answer).where(Answer.response_id.in_(responses))) or 0,
+        "responses": db.scalar(select(func.count()).select_from(responses.subquery())) or 0,
+        "device_pairings": db.scalar(
+            select(func.count()).select_from(DevicePairing).where(DevicePairing.participant_id == participant.id)
+        ) or 0,
+        "demographics": len(participant.demographics or {}),
+        "trial_notes": sum(1 for b in participant.blocks for t in b.trials if t.note),
+    }
+    db.execute(delete(Answer).where(Answer.response_id.in_(responses)))
+    db.execute(delete(Response).where(Response.participant_id == participant.id))
+    db.execute(delete(DevicePairing).where(DevicePairing.participant_id == participant.id))
+    for block in participant.blocks:
+        for trial in block.trials:
+            trial.note = None
+    participant.demographics = {}
+    participant.excluded = True
+    participant.exclusion_reason = DELETED_REASON
+    participant.status = DELETED
+    db.flush()
+    # Files last: if anything above fails nothing is lost, and a failed commit can simply be retried.
+    counts["recording_files"] = privacy.delete_participant_recordings(
+        db, settings, study=study, participant=participant, actor=actor, experimenter_id=experimenter_id
+    )
+    record_audit(
+        db,
+        actor=actor,
+        experimenter_id=experimenter_id,
+        action="participant.delete",
+        study_id=study.id,
+        target=f"participant:{participant.code}",
+        details=counts,
+    )
+    append_event(
+        db,
+        study_id=study.id,
+        actor=actor,
+        type="participant.deleted",
+        participant_id=participant.id,
+        payload={"code": participant.code},
+    )
+    db.commit()
+    return counts
 
 
 def order_balance(study: Study) -> list[dict[str, Any]]:

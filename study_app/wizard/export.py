@@ -98,16 +98,20 @@ def cmd_export_events(args: argparse.Namespace, settings: Any = None) -> int:
     from study_app.audit import record_audit
     from study_app.cli import CliError, _session
     from study_app.config import get_settings
-    from study_app.studies.service import get_participant, get_study
+    from study_app.studies.service import DELETED, get_participant, get_study
 
     out = Path(args.out)
     with _session(settings or get_settings()) as db:
         try:
             study = get_study(db, slug=args.study)
-            codes = args.participant or [p.code for p in study.participants]
+            # A deleted participant (consent withdrawn) is left out, as in every report and export.
+            codes = args.participant or [p.code for p in study.participants if p.status != DELETED]
             participants = [get_participant(db, study=study, code=code) for code in codes]
         except ValueError as exc:
             raise CliError(str(exc)) from exc
+        deleted = [p.code for p in participants if p.status == DELETED]
+        if deleted:
+            raise CliError(f"Participant {deleted[0]} was deleted (consent withdrawn): their events are not exported.")
         for participant in participants:
             for path in export_events(db, study=study, participant=participant, out_dir=out):
                 print(path)
