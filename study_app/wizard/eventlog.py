@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import func, select
+from sqlalchemy import bindparam, func, insert, select
 from sqlalchemy.orm import Session
 
 from study_app.clock import monotonic_ns, utcnow
@@ -54,6 +54,14 @@ def event_hash(
     return hashlib.sha256(canonical.encode("utf-8")).hexdigest()
 
 
+# Built once: the wizard path appends an event per command, and building these statements costs
+# more than running them (SQLAlchemy then finds their compiled form in its cache).
+_LOCK_STUDY = select(Study.id).where(Study.id == bindparam("study_id")).with_for_update()
+_LAST_EVENT = (select(Event.seq, Event.hash).where(Event.study_id == bindparam("study_id"))
+               .order_by(Event.seq.desc()).limit(1))
+_INSERT_EVENT = insert(Event.__table__)
+
+
 def append_event(
     db: Session,
     *,
@@ -67,15 +75,18 @@ def append_event(
     wall_time: datetime | None = None,
     mono: int | None = None,
 ) -> Event:
-    """Add the next event of the study to the caller's transaction.
+    """Add the next event of the study to the caller's transaction; returns it (not attached to
+    the session: the row is inserted directly, an event is never changed after it is written).
 
-    The study row is locked (FOR UPDATE on PostgreSQL; SQLite serialises writers) so two servers
-    sharing one database cannot hand out the same sequence number.
+    Two writers sharing one database cannot hand out the same sequence number: on PostgreSQL the
+    study row is locked (FOR UPDATE) before the last event is read; SQLite has one writer at a time,
+    and a writer whose read is stale by then fails (busy) instead of writing. The unique
+    (study_id, seq) constraint backs both.
     """
-    db.execute(select(Study.id).where(Study.id == study_id).with_for_update())
-    last = db.execute(
-        select(Event.seq, Event.hash).where(Event.study_id == study_id).order_by(Event.seq.desc()).limit(1)
-    ).first()
+    connection = db.connection()
+    if connection.dialect.name != "sqlite":  # SQLite has no row locks (it would ignore FOR UPDATE)
+        connection.execute(_LOCK_STUDY, {"study_id": study_id})
+    last = connection.execute(_LAST_EVENT, {"study_id": study_id}).first()
     seq = (last.seq + 1) if last else 1
     prev_hash = last.hash if last else GENESIS_HASH
     wall = (wall_time or utcnow()).replace(tzinfo=None)
@@ -91,10 +102,9 @@ def append_event(
         "trial_id": trial_id,
         "payload": json.loads(json.dumps(payload or {})),  # only JSON survives the round trip
     }
-    event = Event(**body, prev_hash=prev_hash, hash=event_hash(prev_hash=prev_hash, **body))
-    db.add(event)
-    db.flush()
-    return event
+    row = {**body, "prev_hash": prev_hash, "hash": event_hash(prev_hash=prev_hash, **body)}
+    result = connection.execute(_INSERT_EVENT, row)
+    return Event(id=result.inserted_primary_key[0], **row)
 
 
 @dataclass(frozen=True)
