@@ -59,7 +59,7 @@ def event_hash(
 _LOCK_STUDY = select(Study.id).where(Study.id == bindparam("study_id")).with_for_update()
 _LAST_EVENT = (select(Event.seq, Event.hash).where(Event.study_id == bindparam("study_id"))
                .order_by(Event.seq.desc()).limit(1))
-_INSERT_EVENT = insert(Event.__table__)
+_INSERT_EVENT = insert(Event)  # run on the Connection: a plain Core insert
 
 
 def append_event(
@@ -103,8 +103,8 @@ def append_event(
         "payload": json.loads(json.dumps(payload or {})),  # only JSON survives the round trip
     }
     row = {**body, "prev_hash": prev_hash, "hash": event_hash(prev_hash=prev_hash, **body)}
-    result = connection.execute(_INSERT_EVENT, row)
-    return Event(id=result.inserted_primary_key[0], **row)
+    (event_id,) = connection.execute(_INSERT_EVENT, row).inserted_primary_key or (None,)
+    return Event(id=event_id, **row)
 
 
 @dataclass(frozen=True)
