@@ -57,12 +57,19 @@ def _require_cv2() -> Any:
 
 @dataclass(frozen=True)
 class FrameLandmarks:
-    """Landmarks of one frame: ``pose`` (33, 4), ``hands`` (2, 21, 3) or None when not extracted."""
+    """Landmarks of one frame: ``pose`` (33, 4), ``hands`` (2, 21, 3) or None when not extracted.
+
+    ``world`` (33, 3) float32: MediaPipe's world landmarks of the same body, in metres, origin between
+    the hips, x to the image's right, y down, z away from the camera (the axes of the image
+    landmarks); None when nobody was found. The metric body shape, for 3D views; the image landmarks
+    stay what the gesture models are trained on.
+    """
 
     pose: np.ndarray
     detected: bool
     hands: np.ndarray | None = None
     hands_detected: np.ndarray | None = None
+    world: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -130,19 +137,23 @@ class LandmarkExtractor:
         if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
             raise ValueError(f"expected an RGB uint8 frame (H, W, 3), got {frame.dtype} {frame.shape}")
         results = self._solution.process(frame)
+        world = None
         if results.pose_landmarks is None:
             pose, detected = np.zeros((N_POSE, 4), np.float32), False
         else:
             pose, detected = _landmark_array(results.pose_landmarks, N_POSE, 4), True
+            found_world = getattr(results, "pose_world_landmarks", None)  # Pose and Holistic both give it
+            if found_world is not None:
+                world = _landmark_array(found_world, N_POSE, 3)
         if not self.hands:
-            return FrameLandmarks(pose=pose, detected=detected)
+            return FrameLandmarks(pose=pose, detected=detected, world=world)
         hands = np.zeros((2, N_HAND, 3), np.float32)
         hands_detected = np.zeros(2, dtype=bool)
         for side, found in enumerate((results.left_hand_landmarks, results.right_hand_landmarks)):
             if found is not None:
                 hands[side] = _landmark_array(found, N_HAND, 3)
                 hands_detected[side] = True
-        return FrameLandmarks(pose=pose, detected=detected, hands=hands, hands_detected=hands_detected)
+        return FrameLandmarks(pose=pose, detected=detected, hands=hands, hands_detected=hands_detected, world=world)
 
     def close(self) -> None:
         self._solution.close()

@@ -247,13 +247,13 @@ class LiveManager:
         for viewer in self.viewers.get(block_id, ()):
             viewer.offer(message)
 
-    def _skeleton(self, pose: np.ndarray | None) -> None:
+    def _skeleton(self, pose: np.ndarray | None, world: np.ndarray | None = None) -> None:
         scene = self.scene
         try:
             if pose is None:
                 scene.update_skeleton(None)
             else:
-                scene.update_skeleton(room_skeleton(pose, participant_xy=scene.participant_xy))
+                scene.update_skeleton(room_skeleton(pose, world=world, participant_xy=scene.participant_xy))
         except Exception:  # the 3D view is a nicety; the pipeline goes on
             log.debug("live: skeleton not shown", exc_info=True)
 

@@ -140,7 +140,7 @@ class LivePipeline:
         config: PipelineConfig | None = None,
         on_suggestion: Callable[[Suggestion], None] | None = None,
         on_preview: Callable[[dict[str, Any]], None] | None = None,
-        on_skeleton: Callable[[np.ndarray | None], None] | None = None,
+        on_skeleton: Callable[[np.ndarray | None, np.ndarray | None], None] | None = None,
         recorder: BlockRecorder | None = None,
         preview_wanted: Callable[[], bool] | None = None,
     ) -> None:
@@ -244,12 +244,13 @@ class LivePipeline:
                                       hands=landmarks.hands, hands_detected=landmarks.hands_detected)
             self._suggest(frame, update)
         pose = landmarks.pose if landmarks is not None and landmarks.detected else None
+        world = landmarks.world if landmarks is not None and pose is not None else None
         if self.recorder is not None:
             self.recorder.write(rgb, frame.arrival_mono_ns, pose, pose is not None)
         self.stats.processed += 1
         self.stats.recent.append(time.monotonic())
         self.stats.process_ms.append((time.perf_counter() - started) * 1000)
-        self._publish(frame, rgb, pose)
+        self._publish(frame, rgb, pose, world)
 
     def _suggest(self, frame: Frame, update: Any) -> None:
         t = frame.arrival_mono_ns / 1e9
@@ -272,7 +273,7 @@ class LivePipeline:
                 task=prediction.task, model=_model_name(model) or prediction.task, frame_seq=frame.seq,
                 frame_arrival_mono_ns=frame.arrival_mono_ns, frame_source_time_s=frame.source_time_s))
 
-    def _publish(self, frame: Frame, rgb: np.ndarray, pose: np.ndarray | None) -> None:
+    def _publish(self, frame: Frame, rgb: np.ndarray, pose: np.ndarray | None, world: np.ndarray | None) -> None:
         now = time.monotonic()
         if self.on_preview is not None and now >= self._next_preview and (
                 self.preview_wanted is None or self.preview_wanted()):
@@ -286,7 +287,7 @@ class LivePipeline:
             })
         if self.on_skeleton is not None and now >= self._next_skeleton:
             self._next_skeleton = now + 1.0 / self.config.skeleton_fps
-            self.on_skeleton(None if pose is None else pose)
+            self.on_skeleton(pose, world)  # both None when nobody is in view
 
     def _preview_jpeg(self, frame: Frame, rgb: np.ndarray) -> bytes:
         import cv2
@@ -311,24 +312,46 @@ def _has_command(label: str) -> bool:
 
 DEPTH_DAMPING = 0.25
 MAX_DEPTH_M = 0.35
+HIP_HEIGHT_M = 0.9  # where the hips are when no foot is in view
+FEET = (27, 28, 29, 30, 31, 32)
 
 
-def room_skeleton(pose: np.ndarray, *, participant_xy: tuple[float, float], aspect: float = 4 / 3,
-                  shoulder_width_m: float = 0.38) -> np.ndarray:
-    """Image landmarks (33, 4) -> (33, 3) points in the robot scene's room frame, metres: the person
-    stands at `participant_xy` facing the robot (at the origin, looking along +x), the camera beside
-    the robot. MediaPipe's image landmarks are scaled by the shoulder width; feet on the floor."""
+def room_skeleton(pose: np.ndarray, *, participant_xy: tuple[float, float], world: np.ndarray | None = None,
+                  aspect: float = 4 / 3, shoulder_width_m: float = 0.38) -> np.ndarray:
+    """Landmarks -> (33, 3) points in the robot scene's room frame, metres: the person stands at
+    `participant_xy` facing the robot (at the origin, looking along +x), the camera beside the robot,
+    feet on the floor.
+
+    With MediaPipe's world landmarks (33, 3) the body keeps their metric shape and depth. Without them
+    (e.g. a recording replayed from its stored image landmarks) the shape is estimated from the image
+    landmarks (33, 4), scaled by a typical shoulder width.
+    """
+    if world is not None:
+        return _room_from_world(world, pose[:, 3], participant_xy)
     u = pose[:, 0] * aspect
     v = pose[:, 1]
     depth = pose[:, 2] * aspect
     shoulders = float(np.hypot(u[11] - u[12], v[11] - v[12]))
     scale = shoulder_width_m / max(shoulders, 1e-3)
     hips_u = float((u[23] + u[24]) / 2)
-    visible_feet = [i for i in (27, 28, 29, 30, 31, 32) if pose[i, 3] > 0.5]
-    ground_v = float(v[visible_feet].max()) if visible_feet else float((v[23] + v[24]) / 2) + 0.9 / scale
+    visible_feet = [i for i in FEET if pose[i, 3] > 0.5]
+    ground_v = float(v[visible_feet].max()) if visible_feet else float((v[23] + v[24]) / 2) + HIP_HEIGHT_M / scale
     px, py = participant_xy
     # MediaPipe's image-landmark depth is coarse and exaggerated (a face comes out a metre ahead of
     # the hips): damped and bounded, so the figure stays a plausible body.
     forward = np.clip(depth * scale * DEPTH_DAMPING, -MAX_DEPTH_M, MAX_DEPTH_M)
     points = np.stack([px + forward, py - (u - hips_u) * scale, (ground_v - v) * scale], axis=1)
+    return points.astype(np.float32)
+
+
+def _room_from_world(world: np.ndarray, visibility: np.ndarray, participant_xy: tuple[float, float]) -> np.ndarray:
+    """World landmarks (hip-centred; x image right, y down, z away from the camera) into the room
+    (x away from the robot, y to its left, z up): a rigid move, so the body keeps its metric size."""
+    x, y, z = (world[:, i].astype(np.float64) for i in range(3))
+    visible_feet = [i for i in FEET if visibility[i] > 0.5]
+    # The lowest visible foot stands on the floor; legs out of the picture are MediaPipe's guess, so
+    # then the hips are put at a typical height instead.
+    ground_y = float(y[visible_feet].max()) if visible_feet else HIP_HEIGHT_M
+    px, py = participant_xy
+    points = np.stack([px + z, py - x, ground_y - y], axis=1)
     return points.astype(np.float32)

@@ -100,19 +100,22 @@ def test_a_left_clip_is_suggested_as_left(static_checkpoint: Path, left_clip: Pa
     models = load_models(static_checkpoint, None)
     assert models.predicts, models.messages
     suggestions: list[Suggestion] = []
-    skeletons: list[np.ndarray | None] = []
+    skeletons: list[tuple[np.ndarray | None, np.ndarray | None]] = []
     pipeline = LivePipeline(VideoFileSource(left_clip), models=models, config=PipelineConfig(hold_frames=3),
-                            on_suggestion=suggestions.append, on_skeleton=skeletons.append)
+                            on_suggestion=suggestions.append,
+                            on_skeleton=lambda pose, world: skeletons.append((pose, world)))
     run_until_ended(pipeline)
     assert pipeline.error is None
     assert [s.gesture for s in suggestions] == ["left"]  # debounced: one suggestion, not one per frame
     assert suggestions[0].confidence >= 0.6
     assert pipeline.stats.processed + pipeline.source.slot.dropped == 64  # every frame processed or dropped
-    shown = [s for s in skeletons if s is not None]
-    assert shown
-    points = room_skeleton(shown[-1], participant_xy=(2.0, 0.0))
-    assert points.shape == (33, 3) and np.isfinite(points).all()
-    assert 1.0 < points[0, 2] < 2.3  # the nose at a person's height above the floor
+    shown = [(pose, world) for pose, world in skeletons if pose is not None]
+    assert shown and all(world is not None and world.shape == (33, 3) for _, world in shown)
+    pose, world = shown[-1]
+    for landmarks in (None, world):  # the image-landmark estimate and the world landmarks
+        points = room_skeleton(pose, world=landmarks, participant_xy=(2.0, 0.0))
+        assert points.shape == (33, 3) and np.isfinite(points).all()
+        assert 1.0 < points[0, 2] < 2.3  # the nose at a person's height above the floor
 
     # The viser view draws it in front of the robot, through the live manager's hand-over.
     import socket
@@ -127,10 +130,11 @@ def test_a_left_clip_is_suggested_as_left(static_checkpoint: Path, left_clip: Pa
     scene.start()
     try:
         manager = LiveManager(settings=None, runtime=None, scene=scene)
-        manager._skeleton(shown[-1])
+        manager._skeleton(pose, world)
         assert scene._skeleton_points is not None and scene._skeleton_points.visible
         drawn = np.asarray(scene._skeleton_points.points)
         assert abs(float(drawn[:, 0].mean()) - scene.participant_xy[0]) < 0.5
+        assert np.allclose(drawn, room_skeleton(pose, world=world, participant_xy=scene.participant_xy), atol=1e-3)
         manager._skeleton(None)
         assert scene._placeholder.visible and not scene._skeleton_points.visible
     finally:
