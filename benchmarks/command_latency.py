@@ -94,6 +94,7 @@ async def run(base: str, block_id: int, commands: int, clients: int, server_pid:
     each_ms: list[float] = []
     for warm_up in (True, False):
         cpu_before = cpu_seconds(server_pid)
+        client_cpu_before = time.process_time()
         for i in range(20 if warm_up else commands):
             command_id = f"{'w' if warm_up else 'c'}{i}"
             futures = [c.expect(command_id) for c in connected]
@@ -104,6 +105,7 @@ async def run(base: str, block_id: int, commands: int, clients: int, server_pid:
                 each_ms += [(a - sent) / 1e6 for a in arrivals]
                 all_ms.append((max(arrivals) - sent) / 1e6)
     server_cpu_ms = (cpu_seconds(server_pid) - cpu_before) * 1000 / commands
+    client_cpu_ms = (time.process_time() - client_cpu_before) * 1000 / commands
     for c in connected:
         await c.ws.close()
 
@@ -115,8 +117,12 @@ async def run(base: str, block_id: int, commands: int, clients: int, server_pid:
         "p50_ms": pct(all_ms, 50), "p99_ms": pct(all_ms, 99), "max_ms": round(max(all_ms), 3),
         "mean_ms": round(statistics.fmean(all_ms), 3),
         "per_delivery_p50_ms": pct(each_ms, 50), "per_delivery_p99_ms": pct(each_ms, 99),
-        "compression": compression or "none",
+        "compression_offered": compression or "none",
+        # What the server agreed to (it turns per-message deflate off: small messages, CPU first).
+        "compression_negotiated": ",".join(e.name for e in connected[0].ws.protocol.extensions) or "none",
         "server_cpu_ms_per_command": round(server_cpu_ms, 3),
+        # The ten clients share this one process (and the two cores with the server).
+        "client_cpu_ms_per_command": round(client_cpu_ms, 3),
         "load_average_1m": round(os.getloadavg()[0], 2), "cpus": os.cpu_count() or 0,
         "measured": "send -> command.issued event received by every client", "target_p99_ms": 5.0,
     }

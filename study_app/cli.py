@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import getpass
 import json
 import sqlite3
@@ -46,6 +47,11 @@ def cmd_serve(args: argparse.Namespace, settings: Settings) -> int:
         raise CliError(str(exc)) from exc
     host, port = args.host or settings.host, args.port or settings.port
     print(f"Study platform on http://{host}:{port}/  (data in {settings.data_dir.resolve()})", flush=True)
+    # The ~250,000 objects of the imports (pandas, scipy, SQLAlchemy...) live as long as the process:
+    # frozen, the garbage collector stops walking them, and a full collection no longer pauses the
+    # event loop (and a Stop) for ~80-100 ms.
+    gc.collect()
+    gc.freeze()
     # No WebSocket compression: on a lab LAN it only costs CPU on the command path (about 0.5 ms a command).
     uvicorn.run(app, host=host, port=port, log_level="info", ws_per_message_deflate=False)
     return 0
