@@ -24,8 +24,10 @@ def free_port() -> int:
         return int(sock.getsockname()[1])
 
 
-def prepare_paper_study(data_dir: Path, users: Mapping[str, str], password: str) -> dict[str, int]:
-    """A migrated database with `users` (name -> role), the paper study and participant P01.
+def prepare_paper_study(data_dir: Path, users: Mapping[str, str], password: str,
+                        database_url: str | None = None) -> dict[str, int]:
+    """A migrated database with `users` (name -> role), the paper study and participant P01: the
+    data dir's SQLite file, or `database_url`, which must be an empty database.
 
     Returns P01's block ids by condition code.
     """
@@ -35,7 +37,7 @@ def prepare_paper_study(data_dir: Path, users: Mapping[str, str], password: str)
     from study_app.migrate import upgrade
     from study_app.studies import service as studies
 
-    url = Settings(data_dir=data_dir).resolved_database_url()
+    url = database_url or Settings(data_dir=data_dir).resolved_database_url()
     data_dir.mkdir(parents=True, exist_ok=True)
     upgrade(url)
     engine = make_engine(url)
@@ -51,7 +53,8 @@ def prepare_paper_study(data_dir: Path, users: Mapping[str, str], password: str)
 
 @contextmanager
 def served(
-    data_dir: Path, log: Path, *, env: Mapping[str, str] | None = None, python_args: Sequence[str] = ()
+    data_dir: Path, log: Path, *, env: Mapping[str, str] | None = None, python_args: Sequence[str] = (),
+    database_url: str | None = None,
 ) -> Iterator[tuple[str, int]]:
     """`study-app serve` on a free port over `data_dir`; yields (base URL, server pid).
 
@@ -63,7 +66,7 @@ def served(
         "STUDY_APP_DATA_DIR": str(data_dir),
         "STUDY_APP_ENABLE_VISER": "false",
         "STUDY_APP_SECRET_KEY": "benchmark",
-        "STUDY_APP_DATABASE_URL": "",
+        "STUDY_APP_DATABASE_URL": database_url or "",
         **(env or {}),
     }
     with log.open("w") as server_log:

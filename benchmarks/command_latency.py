@@ -113,7 +113,7 @@ async def run(base: str, block_id: int, commands: int, clients: int, server_pid:
         return round(statistics.quantiles(values, n=1000, method="inclusive")[int(q * 10) - 1], 3)
 
     return {
-        "benchmark": "command_latency", "clients": clients, "commands": commands, "database": "sqlite",
+        "benchmark": "command_latency", "clients": clients, "commands": commands,
         "p50_ms": pct(all_ms, 50), "p99_ms": pct(all_ms, 99), "max_ms": round(max(all_ms), 3),
         "mean_ms": round(statistics.fmean(all_ms), 3),
         "per_delivery_p50_ms": pct(each_ms, 50), "per_delivery_p99_ms": pct(each_ms, 99),
@@ -137,15 +137,20 @@ def main() -> int:
                         help="do not offer permessage-deflate (browsers do, so the default offers it)")
     parser.add_argument("--profile", help="write a cProfile of the server to this file")
     parser.add_argument("--sync", choices=["normal", "full"], default="normal", help="SQLite event-log sync")
+    parser.add_argument("--database-url", help="an empty database to use instead of SQLite in a temporary folder, "
+                        "e.g. postgresql+psycopg://postgres@127.0.0.1:5432/bench")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="command-latency-") as tmp:
         data_dir = Path(tmp) / "data"
-        blocks = prepare_paper_study(data_dir, {"wizard": "experimenter", "observer": "analyst"}, PASSWORD)
+        blocks = prepare_paper_study(data_dir, {"wizard": "experimenter", "observer": "analyst"}, PASSWORD,
+                                     args.database_url)
         env = {"STUDY_APP_ROBOT_TIME_SCALE": str(args.time_scale), "STUDY_APP_EVENT_LOG_SQLITE_SYNCHRONOUS": args.sync}
         profile = ["-m", "cProfile", "-o", args.profile] if args.profile else []
-        with served(data_dir, Path(tmp) / "server.log", env=env, python_args=profile) as (base, pid):
+        with served(data_dir, Path(tmp) / "server.log", env=env, python_args=profile,
+                    database_url=args.database_url) as (base, pid):
             result = asyncio.run(run(base, blocks["gestures"], args.commands, args.clients, pid,
                                      None if args.no_compression else "deflate"))
+    result["database"] = (args.database_url or "sqlite").split(":", 1)[0].split("+", 1)[0]
     result.update(time_scale=args.time_scale, event_log_sync=args.sync)
     print(json.dumps(result))
     return 0
