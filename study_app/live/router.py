@@ -55,10 +55,21 @@ def live_status(request: Request, user: CurrentExperimenter, block_id: int) -> R
 async def start_camera(request: Request, user: StudyWriter, block_id: int, body: CameraStart) -> Response:
     manager = _live(request)
     try:
+        await run_in_threadpool(_refuse_excluded, request, block_id)
         await manager.start_session(block_id, body.source, actor=user.username)
     except (ValueError, WizardError) as exc:
         return JSONResponse({"detail": str(exc)}, status_code=400)
     return JSONResponse(manager.status(block_id))
+
+
+def _refuse_excluded(request: Request, block_id: int) -> None:
+    """No camera for an excluded or deleted participant: a deleted one's recordings must not come back."""
+    from study_app.wizard.service import get_block
+
+    with request.app.state.session_factory() as db:
+        participant = get_block(db, block_id=block_id).participant
+        if participant.excluded:
+            raise WizardError(f"Participant {participant.code} is {participant.status}; no camera for them.")
 
 
 @router.post("/api/live/blocks/{block_id}/camera/stop", dependencies=[CsrfChecked])

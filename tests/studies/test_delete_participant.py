@@ -202,6 +202,15 @@ def test_the_study_page_deletes_for_admins_only(client: TestClient, db: Session,
     assert audit.actor == "root" and audit.details["recording_files"] == 3
     again = client.post(url, data={"confirm": "P01", "csrf_token": csrf})
     assert again.status_code == 400 and "deleted already" in again.text
+    # Nothing records them again: no camera for the tombstone's blocks, no camera page paired to it.
+    camera = client.post(f"/api/live/blocks/{demo.blocks[0].id}/camera", json={"source": "browser"},
+                         headers={"X-CSRF-Token": csrf})
+    assert camera.status_code == 400 and "P01 is deleted; no camera" in camera.json()["detail"]
+    code = TestClient(client.app).get("/camera").text.split('id="camera-code">')[1].split("<")[0]
+    paired = client.post("/studies/demo/participants/P01/camera", data={"pairing_code": code, "csrf_token": csrf},
+                         follow_redirects=False)
+    assert "camera_error=" in paired.headers["location"] and count(db, DevicePairing, DevicePairing.participant_id
+                                                                     == demo.id) == 0
 
     second = service.get_participant(db, study=demo.study, code="P02")
     second.blocks[0].status = "running"
