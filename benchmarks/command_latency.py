@@ -1,14 +1,18 @@
 """Command latency through the wizard path: 10 console WebSocket clients, 1,000 commands.
 
-The server runs in its own process (`study-app serve`, SQLite, simulated robot at a large time
-scale so motions end at once). One client is the wizard and sends each command; all ten (the wizard
-and nine observers) wait for its `command.issued` event. The figure is the time from the send to
-the event's arrival at every client, so it includes validation, the event log's commit (the event
-is persisted before it is broadcast) and the fan-out.
+The server runs in its own process (`study-app serve`, SQLite unless --database-url, simulated
+robot in real time: each command pre-empts the one before, whose `command.result` is logged and
+broadcast too). One client is the wizard and sends each command; all ten (the wizard and nine
+observers) wait for its `command.issued` event. The figure is the time from the send to the event's
+arrival at every client, so it includes validation, the event log's commit (the event is persisted
+before it is broadcast) and the fan-out.
 
     .venv/bin/python benchmarks/command_latency.py [--commands 1000] [--clients 10]
 
 Prints one JSON line: {"p50_ms", "p99_ms", "max_ms", ...}. Target: p99 <= 5 ms on loopback.
+On a machine busy with other work the tail measures the scheduler, not the server:
+`chrt -f 10 .venv/bin/python benchmarks/command_latency.py` (root) runs the server and the clients
+ahead of the other processes, close to what an idle machine gives.
 """
 
 from __future__ import annotations
