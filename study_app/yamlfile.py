@@ -1,7 +1,14 @@
-"""Load YAML into a Pydantic model, reporting errors with the file, the line and what is wrong."""
+"""YAML that remembers where everything came from, so that every error names the file and the line.
+
+`parse_yaml_with_lines` builds `LineDict` / `LineList` (a dict / list that knows its line and the
+line of each key or item) and refuses duplicate keys (PyYAML would silently keep the last);
+`line_at` finds the line of a validation error's location. The study design loader
+(`load_yaml_model`) and the questionnaire instrument loader both use them.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -18,58 +25,77 @@ class YamlError(ValueError):
         self.filename, self.line, self.message = filename, line, message
 
 
+class LineDict(dict[Any, Any]):
+    """A YAML mapping that remembers its own line and the line of each of its keys (1-based)."""
+
+    line: int
+    key_lines: dict[Any, int]
+
+
+class LineList(list[Any]):
+    """A YAML sequence that remembers its own line and the line of each element (1-based)."""
+
+    line: int
+    item_lines: list[int]
+
+
 class _LineLoader(yaml.SafeLoader):
-    """A SafeLoader that remembers the line of every mapping and sequence it builds."""
-
-    def __init__(self, stream: str) -> None:
-        super().__init__(stream)
-        # id(container) -> (line of the container, {key or index: line of that entry})
-        self.lines: dict[int, tuple[int, dict[Any, int]]] = {}
+    """A SafeLoader building LineDict / LineList that refuses duplicate keys."""
 
 
-def _construct_mapping(loader: _LineLoader, node: yaml.MappingNode) -> dict[Any, Any]:
-    seen: set[Any] = set()
-    for key_node, _ in node.value:
-        key = loader.construct_object(key_node)
-        if key in seen:
-            raise yaml.constructor.ConstructorError(None, None, f"duplicate key {key!r}", key_node.start_mark)
-        seen.add(key)
-    mapping = loader.construct_mapping(node, deep=True)
-    key_lines = {key_node.value: key_node.start_mark.line + 1 for key_node, _ in node.value}
-    loader.lines[id(mapping)] = (node.start_mark.line + 1, key_lines)
-    return mapping
+def _construct_line_dict(loader: _LineLoader, node: yaml.MappingNode) -> Iterator[LineDict]:
+    mapping = LineDict()
+    mapping.line = node.start_mark.line + 1
+    mapping.key_lines = {}
+    yield mapping  # yielded first, filled after, as PyYAML does, so that recursive anchors work
+    loader.flatten_mapping(node)
+    for key_node, value_node in node.value:
+        key = loader.construct_object(key_node, deep=True)
+        if key in mapping.key_lines:
+            raise yaml.constructor.ConstructorError(
+                "while constructing a mapping",
+                node.start_mark,
+                f"found duplicate key {key!r} (first given on line {mapping.key_lines[key]})",
+                key_node.start_mark,
+            )
+        mapping.key_lines[key] = key_node.start_mark.line + 1
+        mapping[key] = loader.construct_object(value_node, deep=True)
 
 
-def _construct_sequence(loader: _LineLoader, node: yaml.SequenceNode) -> list[Any]:
-    sequence = loader.construct_sequence(node, deep=True)
-    loader.lines[id(sequence)] = (
-        node.start_mark.line + 1,
-        {i: n.start_mark.line + 1 for i, n in enumerate(node.value)},
-    )
-    return sequence
+def _construct_line_list(loader: _LineLoader, node: yaml.SequenceNode) -> Iterator[LineList]:
+    sequence = LineList()
+    sequence.line = node.start_mark.line + 1
+    sequence.item_lines = [child.start_mark.line + 1 for child in node.value]
+    yield sequence
+    sequence.extend(loader.construct_object(child, deep=True) for child in node.value)
 
 
-_LineLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
-_LineLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG, _construct_sequence)
+_LineLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_line_dict)
+_LineLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG, _construct_line_list)
 
 
-def _line_of(data: Any, loc: tuple[Any, ...], lines: dict[int, tuple[int, dict[Any, int]]]) -> int | None:
-    """The line of the deepest node along a pydantic error location that the YAML still has."""
-    line = None
+def parse_yaml_with_lines(text: str) -> Any:
+    """One YAML document, its mappings and sequences as LineDict / LineList. Raises yaml.YAMLError
+    (a MarkedYAMLError, with the line, for syntax errors and duplicate keys)."""
+    loader = _LineLoader(text)
+    try:
+        return loader.get_single_data()
+    finally:
+        loader.dispose()
+
+
+def line_at(data: Any, location: tuple[Any, ...]) -> int | None:
+    """The line of the deepest part of `location` present in the YAML (the key's line for mappings)."""
+    line = getattr(data, "line", None)
     node = data
-    for part in loc:
-        entry = lines.get(id(node))
-        if entry is None:
+    for part in location:
+        if isinstance(node, LineDict) and part in node:
+            line, node = node.key_lines.get(part, line), node[part]
+        elif isinstance(node, LineList) and isinstance(part, int) and 0 <= part < len(node):
+            line, node = node.item_lines[part], node[part]
+        else:
             break
-        line = entry[0]
-        if part in entry[1]:
-            line = entry[1][part]
-        try:
-            node = node[part]
-        except (KeyError, IndexError, TypeError):
-            break
-    entry = lines.get(id(node))
-    return entry[0] if entry and line is None else line
+    return line
 
 
 def load_yaml_model(source: str | Path, model: type[ModelT], *, filename: str | None = None) -> ModelT:
@@ -80,16 +106,13 @@ def load_yaml_model(source: str | Path, model: type[ModelT], *, filename: str | 
     else:
         text = source
     filename = filename or "<yaml>"
-    loader = _LineLoader(text)
     try:
-        data = loader.get_single_data()
+        data = parse_yaml_with_lines(text)
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         raise YamlError(filename, mark.line + 1 if mark else None, str(exc.problem or exc)) from exc
     except yaml.YAMLError as exc:
         raise YamlError(filename, None, str(exc)) from exc
-    finally:
-        loader.dispose()
     if not isinstance(data, dict):
         raise YamlError(filename, 1, "expected a mapping of fields at the top level")
     try:
@@ -98,6 +121,5 @@ def load_yaml_model(source: str | Path, model: type[ModelT], *, filename: str | 
         first = exc.errors()[0]
         loc = tuple(first["loc"])
         field = ".".join(str(part) for part in loc) or "(top level)"
-        line = _line_of(data, loc, loader.lines)
         more = f" (and {exc.error_count() - 1} more)" if exc.error_count() > 1 else ""
-        raise YamlError(filename, line, f"{field}: {first['msg']}{more}") from exc
+        raise YamlError(filename, line_at(data, loc), f"{field}: {first['msg']}{more}") from exc

@@ -30,6 +30,8 @@ from pydantic import (
     model_validator,
 )
 
+from study_app.yamlfile import line_at, parse_yaml_with_lines
+
 ItemType = Literal["likert", "semantic_differential", "slider", "choice", "number", "text"]
 ScoringRule = Literal["mean", "sus", "tlx_raw", "tlx_weighted", "none"]
 Pole = Literal["left", "right"]
@@ -619,72 +621,6 @@ def _check_tlx_comparisons(instrument: Instrument, problems: _Problems) -> None:
         )
 
 
-# ------------------------------------------------------------------------ YAML with line numbers
-
-
-class LineDict(dict[Any, Any]):
-    """A YAML mapping that remembers its own line and the line of each of its keys (1-based)."""
-
-    line: int
-    key_lines: dict[Any, int]
-
-
-class LineList(list[Any]):
-    """A YAML sequence that remembers its own line and the line of each element (1-based)."""
-
-    line: int
-    item_lines: list[int]
-
-
-class _LineLoader(yaml.SafeLoader):
-    """A SafeLoader building LineDict / LineList that refuses duplicate keys (PyYAML keeps the last)."""
-
-
-def _construct_line_dict(loader: _LineLoader, node: yaml.MappingNode) -> Iterator[LineDict]:
-    mapping = LineDict()
-    mapping.line = node.start_mark.line + 1
-    mapping.key_lines = {}
-    yield mapping  # yielded first, filled after, as PyYAML does, so that recursive anchors work
-    loader.flatten_mapping(node)
-    for key_node, value_node in node.value:
-        key = loader.construct_object(key_node, deep=True)
-        if key in mapping.key_lines:
-            raise yaml.constructor.ConstructorError(
-                "while constructing a mapping",
-                node.start_mark,
-                f"found duplicate key {key!r} (first given on line {mapping.key_lines[key]})",
-                key_node.start_mark,
-            )
-        mapping.key_lines[key] = key_node.start_mark.line + 1
-        mapping[key] = loader.construct_object(value_node, deep=True)
-
-
-def _construct_line_list(loader: _LineLoader, node: yaml.SequenceNode) -> Iterator[LineList]:
-    sequence = LineList()
-    sequence.line = node.start_mark.line + 1
-    sequence.item_lines = [child.start_mark.line + 1 for child in node.value]
-    yield sequence
-    sequence.extend(loader.construct_object(child, deep=True) for child in node.value)
-
-
-_LineLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_line_dict)
-_LineLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG, _construct_line_list)
-
-
-def _line_at(data: Any, location: Location) -> int | None:
-    """The line of the deepest part of `location` present in the YAML (the key's line for mappings)."""
-    line = getattr(data, "line", None)
-    node = data
-    for part in location:
-        if isinstance(node, LineDict) and part in node:
-            line, node = node.key_lines.get(part, line), node[part]
-        elif isinstance(node, LineList) and isinstance(part, int) and 0 <= part < len(node):
-            line, node = node.item_lines[part], node[part]
-        else:
-            break
-    return line
-
-
 def _describe_location(data: Any, location: Location) -> str:
     """items[3] 'sec_safe'.scale: indexes into lists, plus the item's key where it has one."""
     text = ""
@@ -725,16 +661,15 @@ def _problems_from(exc: ValidationError, data: Any, source: str) -> list[Problem
             pairs = [(base, _pydantic_message(error))]
         for location, message in pairs:
             problems.append(
-                Problem(source, _line_at(data, location), _describe_location(data, location), message)
+                Problem(source, line_at(data, location), _describe_location(data, location), message)
             )
     return problems
 
 
 def parse_instrument(text: str, *, source: str = "<string>") -> Instrument:
     """Parse and validate one instrument definition; raise DefinitionError naming the lines at fault."""
-    loader = _LineLoader(text)
     try:
-        data = loader.get_single_data()
+        data = parse_yaml_with_lines(text)
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         detail = " ".join(part for part in (exc.context, exc.problem) if part)
@@ -743,8 +678,6 @@ def parse_instrument(text: str, *, source: str = "<string>") -> Instrument:
         ) from exc
     except yaml.YAMLError as exc:
         raise DefinitionError([Problem(source, None, "", f"YAML error: {exc}")]) from exc
-    finally:
-        loader.dispose()
     return instrument_from_data(data, source=source)
 
 
