@@ -267,9 +267,12 @@ def delete_participant(
     excluded, so every report and export that leaves excluded participants out leaves them out, and
     their slot goes to the next registration as an excluded participant's does. Returns the counts.
     """
+    db.refresh(participant, with_for_update=True)  # against a block being started meanwhile (see start_block)
     if participant.status == DELETED:
         raise StudyConflict(f"Participant {participant.code} was deleted already: nothing is left to delete.")
-    running = [b.period for b in participant.blocks if b.status == "running"]
+    # Queried, not read off participant.blocks: those may have been loaded before the lock.
+    running = list(db.scalars(select(Block.period).where(Block.participant_id == participant.id,
+                                                         Block.status == "running")))
     if running:
         raise ParticipantBusy(
             f"Part {running[0]} of {participant.code} is running: complete it in the console first "

@@ -168,8 +168,12 @@ def _event(db: Session, block: Block, *, type: str, actor: str, payload: dict[st
 def start_block(db: Session, *, block_id: int, actor: str, experimenter_id: int | None = None) -> list[Event]:
     block = get_block(db, block_id=block_id)
     participant = block.participant
+    # Locked (PostgreSQL) and read again: a deletion committed by another server meanwhile is seen,
+    # and one that comes later waits for this transaction and then finds the block running.
+    db.refresh(participant, with_for_update=True)
     if participant.excluded:
-        raise WizardError(f"Participant {participant.code} is excluded; their blocks cannot run.")
+        reason = "was deleted (consent withdrawn)" if participant.status == "deleted" else "is excluded"
+        raise WizardError(f"Participant {participant.code} {reason}; their blocks cannot run.")
     if block.status != "pending":
         raise WizardError(f"Part {block.period} is {block.status} already.")
     others = [b for b in participant.blocks if b.status == "running" and b.id != block.id]
