@@ -249,11 +249,12 @@ async def test_slowdown_publishes_the_lower_speed_at_once(server: FakeRosbridgeS
     assert slowed.status is CommandStatus.COMPLETED
     await server.wait_for(lambda: twist(x=0.15) in cmd_vel(server))
     first_slow = next(r for r in server.ops("publish", "/cmd_vel") if r.message["msg"] == twist(x=0.15))
-    assert first_slow.t - called < 0.1  # at once, not at the next 5 Hz tick
+    assert first_slow.t - called < 0.15  # at once, not at the next 5 Hz tick (0.2 s later)
     result = await task
     assert result.status is CommandStatus.COMPLETED
-    # The distance so far at 0.3 m/s, what is left at 0.15 m/s.
-    fast_s = called - first_t
+    # The distance so far at 0.3 m/s, what is left at 0.15 m/s; both times as the server received
+    # them, so that a loaded machine's delay before the slowdown runs counts on both sides.
+    fast_s = first_slow.t - first_t
     assert result.robot_duration_s == pytest.approx(fast_s + (0.15 - 0.3 * fast_s) / 0.15, abs=0.06)
     await robot.close()
 
