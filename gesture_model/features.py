@@ -33,10 +33,11 @@ UPPER_BODY = tuple(range(25))  # face, arms, hands and hips: legs carry nothing 
 ARMS_AND_TORSO = (0, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24)
 
 FeatureKind = Literal["raw", "normalized"]
-HandFeatures = Literal["landmarks", "summary"]
+HandFeatures = Literal["landmarks", "summary", "both"]
 FINGERTIPS = (4, 8, 12, 16, 20)
 INDEX_MCP, PINKY_MCP = 5, 17
 HAND_BLOCK = {"landmarks": N_HAND * 3 + 1, "summary": len(FINGERTIPS) + 2 + 3 + 1}
+HAND_BLOCK["both"] = HAND_BLOCK["landmarks"] + HAND_BLOCK["summary"]
 
 
 @dataclass(frozen=True)
@@ -50,7 +51,10 @@ class FeatureSpec:
     the sequence, flattened. ``canonical_arm``: mirror a sequence whose left wrist travels further than
     its right one, so that the gesturing arm is always the right arm (people use either arm, and no
     dynamic label depends on the side). ``hand_gap_s``: hand detections are interpolated across dropouts
-    up to this long (sequences only). ``aspect``: image width / height of the source videos.
+    up to this long (sequences only). ``test_crops``: a sequence model's prediction averages the logits
+    of the whole sequence and of this many evenly spaced ``window_s`` crops of it (test-time
+    augmentation: training sees crops, and a live window is one). ``aspect``: image width / height of
+    the source videos.
     """
 
     kind: FeatureKind = "normalized"
@@ -64,6 +68,7 @@ class FeatureSpec:
     rate_hz: float = 10.0
     window_s: float = 3.0
     sequence_steps: int = 0
+    test_crops: int = 0
     canonical_arm: bool = False
     hand_gap_s: float = 0.0
     aspect: float = 4.0 / 3.0
@@ -78,6 +83,8 @@ class FeatureSpec:
             raise ValueError("raw features carry no hand landmarks")
         if self.hand_features not in HAND_BLOCK:
             raise ValueError(f"hand_features must be one of {sorted(HAND_BLOCK)}, not {self.hand_features!r}")
+        if self.test_crops < 0:
+            raise ValueError("test_crops must be >= 0")
         if self.frames < 1 or self.predict_frames < 1 or self.sequence_steps < 0 or self.rate_hz <= 0 or self.window_s <= 0 or self.aspect <= 0:
             raise ValueError("frames, predict_frames, rate_hz, window_s and aspect must be positive")
 
@@ -183,14 +190,17 @@ def hand_shape(hands: np.ndarray, detected: np.ndarray, spec: FeatureSpec) -> np
     flags = detected.astype(np.float32)
     shape = shape * flags[..., None, None]
     if spec.hand_features == "summary":
-        return _hand_summary(shape, flags)
-    return np.concatenate([shape.reshape(*shape.shape[:-2], -1), flags[..., None]], axis=-1).reshape(
-        *shape.shape[:-3], -1
-    )
+        return _hand_summary(shape, flags).reshape(*shape.shape[:-3], -1)
+    parts = [shape.reshape(*shape.shape[:-2], -1), flags[..., None]]
+    if spec.hand_features == "both":
+        # The summary's palm normal and pointing direction make hand orientation explicit (palm to the
+        # camera pushes "back", palm down presses "slowdown"), next to the raw shape.
+        parts.append(_hand_summary(shape, flags))
+    return np.concatenate(parts, axis=-1).reshape(*shape.shape[:-3], -1)
 
 
 def _hand_summary(shape: np.ndarray, flags: np.ndarray) -> np.ndarray:
-    """Eleven numbers per hand from its wrist-relative shape ``(..., 2, 21, 3)``: how far each fingertip
+    """``(..., 2, 11)``: eleven numbers per hand from its wrist-relative shape ``(..., 2, 21, 3)``: how far each fingertip
     is from the wrist (open palm vs fist), the in-image direction the hand points (cos, sin), the palm's
     normal (which way it faces), and the detected flag."""
     extension = np.linalg.norm(shape[..., list(FINGERTIPS), :], axis=-1)
@@ -198,8 +208,7 @@ def _hand_summary(shape: np.ndarray, flags: np.ndarray) -> np.ndarray:
     pointing = pointing / np.maximum(np.linalg.norm(pointing, axis=-1, keepdims=True), 1e-6)
     normal = np.cross(shape[..., INDEX_MCP, :], shape[..., PINKY_MCP, :])
     normal = normal / np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-6)
-    summary = np.concatenate([extension, pointing, normal, flags[..., None]], axis=-1) * flags[..., None]
-    return summary.reshape(*summary.shape[:-2], -1)
+    return np.concatenate([extension, pointing, normal, flags[..., None]], axis=-1) * flags[..., None]
 
 
 def frame_features(
@@ -309,6 +318,16 @@ def sequence_features(
     return np.concatenate(parts, axis=-1).astype(np.float32)
 
 
+def sequence_pose_slices(spec: FeatureSpec) -> tuple[slice, slice | None]:
+    """Where the body-frame landmarks ``(L * 3)`` and their velocities (or None) sit in a sequence step."""
+    count = len(spec.landmarks) * 3
+    velocity = None
+    if spec.velocity:
+        width = spec.per_frame_dim
+        velocity = slice(width - count, width)
+    return slice(0, count), velocity
+
+
 def hand_feature_slices(spec: FeatureSpec) -> list[slice]:
     """Where each hand's block (its values, then its flag) sits in a frame's feature vector."""
     if not spec.hands:
@@ -353,6 +372,17 @@ def static_inputs(
         hands = np.nan_to_num(hands, nan=0.0)
         return frame_features(pose, spec, hands, flags)
     return frame_features(pose, spec)
+
+
+def test_views(sequence: np.ndarray, spec: FeatureSpec) -> list[np.ndarray]:
+    """What a sequence model's prediction averages: the whole sequence (L, D), then ``spec.test_crops``
+    crops of ``spec.window_s`` at evenly spaced offsets when the sequence is longer than that."""
+    views = [sequence]
+    length = int(round(spec.window_s * spec.rate_hz))
+    if spec.test_crops and len(sequence) > length:
+        for start in np.linspace(0, len(sequence) - length, spec.test_crops).round().astype(np.intp):
+            views.append(sequence[start : start + length])
+    return views
 
 
 def evenly_spaced(sequence: np.ndarray, steps: int) -> np.ndarray:
@@ -409,3 +439,46 @@ class SingleFrameFeatures:
                 out[start : start + self.hand_block - 1] = relative.reshape(-1) * (1.0 / size)
                 out[start + self.hand_block - 1] = 1.0
         return out
+
+
+TRAJECTORY_JOINTS = (13, 14, 15, 16)  # elbows and wrists: the joints whose paths make a dynamic gesture
+
+
+def trajectory_summary(sequence: np.ndarray, spec: FeatureSpec) -> np.ndarray:
+    """Per-clip statistics of a (L, D) sequence of :func:`sequence_features` (a second learner's input).
+
+    Per body-frame coordinate and velocity: mean, standard deviation, min and max over time; the mean
+    hand block (shape and how often each hand was found); for each elbow and wrist, the shape of its
+    path: the principal direction of its motion (absolute components: a push and a pull share an
+    axis), how much of the motion lies along it, the net displacement from the first to the last third
+    (push vs pull), and the dominant frequency and its share of the power along that direction (waving
+    and shaking are oscillations, beckoning and pushing are not).
+    """
+    position_slice, velocity_slice = sequence_pose_slices(spec)
+    xyz = sequence[:, position_slice]
+    parts = [xyz.mean(0), xyz.std(0), xyz.min(0), xyz.max(0)]
+    if velocity_slice is not None:
+        velocity = sequence[:, velocity_slice]
+        parts += [np.abs(velocity).mean(0), velocity.std(0), velocity.min(0), velocity.max(0)]
+    parts += [sequence[:, block].mean(0) for block in hand_feature_slices(spec)]
+    points = xyz.reshape(len(sequence), -1, 3)
+    third = max(1, len(sequence) // 3)
+    frequencies = np.fft.rfftfreq(len(sequence), d=1.0 / spec.rate_hz)
+    for joint in TRAJECTORY_JOINTS:
+        if joint not in spec.landmarks:
+            continue
+        path = points[:, spec.landmarks.index(joint)]
+        centred = path - path.mean(0)
+        _, singular, axes = np.linalg.svd(centred, full_matrices=False)
+        energy = singular**2
+        along = centred @ axes[0]
+        power = np.abs(np.fft.rfft(along)) ** 2
+        power[0] = 0.0
+        peak = int(np.argmax(power)) if len(power) > 1 else 0
+        parts.append(np.concatenate([
+            np.abs(axes[0]),
+            [energy[0] / max(energy.sum(), 1e-9), float(np.sqrt(energy.sum() / len(path)))],
+            path[-third:].mean(0) - path[:third].mean(0),
+            [frequencies[peak], power[peak] / max(power.sum(), 1e-9)],
+        ]))
+    return np.concatenate(parts).astype(np.float32)

@@ -32,6 +32,7 @@ from gesture_model.features import (
     resample,
     sequence_features,
     static_inputs,
+    test_views,
 )
 from gesture_model.models import Ensemble, MLPClassifier
 
@@ -203,8 +204,14 @@ class GesturePredictor:
             if self.task == "static":
                 return self._numpy(batch).mean(axis=0)
             return self._numpy(batch)[0]
+        batch = np.asarray(inputs, dtype=np.float32)
         with torch.inference_mode():
-            return self.model(torch.from_numpy(np.asarray(inputs, dtype=np.float32)))[0].double().numpy()
+            if self.task == "dynamic" and self.spec.test_crops and batch.ndim == 3:
+                views = test_views(batch[0], self.spec)  # averaged like clip_logits in training
+                if len(views) > 1:
+                    return torch.stack([self.model(torch.from_numpy(np.ascontiguousarray(v[None])))[0]
+                                        for v in views]).mean(dim=0).double().numpy()
+            return self.model(torch.from_numpy(batch))[0].double().numpy()
 
     def predict_proba_batch(self, inputs: np.ndarray) -> np.ndarray:
         """Calibrated probabilities (N, C) of N prepared single-frame static inputs (N, D): for throughput."""

@@ -35,7 +35,9 @@ from gesture_model.features import (
     mirror_hands,
     mirror_pose,
     sequence_features,
+    sequence_pose_slices,
     static_inputs,
+    test_views,
 )
 from gesture_model.models import (
     Ensemble,
@@ -75,6 +77,11 @@ class TrainConfig:
     speeds: tuple[float, ...] = (1.0,)  # dynamic: time-warp factors precomputed as training variants
     min_window_s: float = 0.0  # dynamic: random crops at least this long (0: whole clips) ...
     max_window_s: float = 0.0  # ... and at most this long (0: up to the whole clip)
+    # dynamic: geometry augmentation of each training crop, modelling how other people perform a gesture:
+    rotate_deg: float = 0.0  # a turn of the body frame about the vertical axis (camera angle), +-degrees
+    scale_jitter: float = 0.0  # per-axis body proportions, factors 1 +- this
+    amplitude_jitter: float = 0.0  # motion scaled about the crop's mean pose, factors 1 +- this
+    time_warp: float = 0.0  # non-uniform tempo: the local speed varies by up to this share
     inner_folds: int = 4
     ensemble: int = 1  # final models trained with different seeds, logits averaged
     calibrate: bool = False
@@ -95,6 +102,9 @@ class TrainConfig:
             raise ValueError("reject_coverage must be in (0, 1]")
         if not self.speeds or any(s <= 0 for s in self.speeds):
             raise ValueError("speeds must be positive factors")
+        if not (0 <= self.scale_jitter < 1 and 0 <= self.amplitude_jitter < 1 and 0 <= self.time_warp < 1
+                and 0 <= self.rotate_deg <= 90):
+            raise ValueError("scale_jitter, amplitude_jitter and time_warp must be in [0, 1), rotate_deg in [0, 90]")
 
 
 @dataclass(frozen=True)
@@ -317,6 +327,7 @@ class _Trainer:
         self.model = build_model(preset.architecture, _config_object(preset.architecture, model_config))
         self.optimizer = _optimizer(self.model, self.config)
         self.hand_slices = hand_feature_slices(preset.features)
+        self.pose_slices = sequence_pose_slices(preset.features) if preset.features.kind == "normalized" else None
 
     def prepare(self, data: StaticData | SequenceData) -> None:
         """Fit what the model derives from its training inputs (input statistics) before training."""
@@ -365,13 +376,59 @@ class _Trainer:
             length = int(self.rng.integers(min_steps, min(max_steps, len(sequence)) + 1))
             start = int(self.rng.integers(0, len(sequence) - length + 1))
             sequence = sequence[start : start + length]
+        if self.config.time_warp and len(sequence) > 3:
+            sequence = self._time_warp(sequence)
         if spec.sequence_steps:
             return evenly_spaced(sequence, spec.sequence_steps).reshape(-1)
         return sequence
 
+    def _time_warp(self, sequence: np.ndarray) -> np.ndarray:
+        """Resample a crop along a random smooth monotone time axis (people speed up and slow down
+        within a gesture); velocities are scaled by the local speed so that they stay derivatives."""
+        length = len(sequence)
+        knots = 1.0 + self.config.time_warp * self.rng.uniform(-1.0, 1.0, size=4)
+        rate = np.interp(np.linspace(0, 3, length - 1), np.arange(4), knots)
+        positions = np.concatenate([[0.0], np.cumsum(rate)])
+        positions *= (length - 1) / positions[-1]
+        low = np.minimum(np.floor(positions).astype(np.intp), length - 2)
+        share = (positions - low)[:, None].astype(np.float32)
+        out = (1 - share) * sequence[low] + share * sequence[low + 1]
+        if self.pose_slices is not None and self.pose_slices[1] is not None:
+            local = np.gradient(positions).astype(np.float32)[:, None]
+            out[:, self.pose_slices[1]] *= local
+        return out.astype(np.float32)
+
+    def _geometry(self, sequence: np.ndarray) -> np.ndarray:
+        """Rotation about the vertical axis, body proportions and motion amplitude of one crop, applied
+        to the body-frame landmarks and (being linear) to their velocities alike."""
+        config = self.config
+        if self.pose_slices is None or not (config.rotate_deg or config.scale_jitter or config.amplitude_jitter):
+            return sequence
+        position_slice, velocity_slice = self.pose_slices
+        out = sequence.copy()
+        xyz = out[:, position_slice].reshape(len(out), -1, 3)
+        velocity = None if velocity_slice is None else out[:, velocity_slice].reshape(len(out), -1, 3)
+        amplitude = 1.0 + config.amplitude_jitter * self.rng.uniform(-1.0, 1.0)
+        mean = xyz.mean(axis=0, keepdims=True)
+        angle = np.deg2rad(config.rotate_deg * self.rng.uniform(-1.0, 1.0))
+        cos, sin = np.cos(angle), np.sin(angle)
+        # x right, y down, z towards the camera: a turn about y mixes x and z.
+        transform = np.array([[cos, 0.0, sin], [0.0, 1.0, 0.0], [-sin, 0.0, cos]])
+        transform = transform * (1.0 + config.scale_jitter * self.rng.uniform(-1.0, 1.0, size=3))[None, :]
+        transform = transform.astype(np.float32)
+        xyz = (mean + amplitude * (xyz - mean)) @ transform
+        out[:, position_slice] = xyz.reshape(len(out), -1)
+        if velocity is not None:
+            out[:, velocity_slice] = (amplitude * velocity @ transform).reshape(len(out), -1)
+        return out
+
     def _augment(self, sequence: np.ndarray) -> np.ndarray:
-        """Hand dropout for a whole sequence: as if the hand detector had failed throughout."""
-        if not (self.config.hand_dropout and self.hand_slices) or self.preset.features.sequence_steps:
+        """Geometry augmentation, then hand dropout for a whole sequence (as if the hand detector had
+        failed throughout)."""
+        if self.preset.features.sequence_steps:
+            return sequence
+        sequence = self._geometry(sequence)
+        if not (self.config.hand_dropout and self.hand_slices):
             return sequence
         out = sequence
         for block in self.hand_slices:
@@ -415,8 +472,12 @@ def clip_logits(model: nn.Module, architecture: str, data: StaticData | Sequence
     if spec.sequence_steps:
         return forward(model, architecture, torch.from_numpy(np.stack([evenly_spaced(s, spec.sequence_steps).reshape(-1)
                                                                        for s in sequences])))
-    x, mask = _pad(sequences)
-    return forward(model, architecture, x, mask)
+    views = [test_views(sequence, spec) for sequence in sequences]
+    owner = torch.tensor([number for number, clip_views in enumerate(views) for _ in clip_views])
+    x, mask = _pad([view for clip_views in views for view in clip_views])
+    logits = forward(model, architecture, x, mask)
+    sums = torch.zeros(len(sequences), logits.shape[1], dtype=logits.dtype).index_add_(0, owner, logits)
+    return sums / torch.bincount(owner, minlength=len(sequences)).clamp(min=1)[:, None].to(logits.dtype)
 
 
 def _config_object(architecture: str, values: dict[str, Any]) -> Any:

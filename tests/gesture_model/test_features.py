@@ -183,3 +183,15 @@ def test_compact_hand_summary_and_gap_filling(pose_factory: Callable[..., np.nda
     filled, flags = fill_hand_gaps(track, found, times, max_gap_s=0.4)
     assert flags[3:5, 0].all() and not flags[5:9, 1].any()
     np.testing.assert_allclose(filled[3, 0], hands[0], atol=1e-6)
+
+
+def test_test_views_are_the_whole_sequence_then_evenly_spaced_windows() -> None:
+    from gesture_model.features import test_views
+
+    sequence = np.arange(50, dtype=np.float32)[:, None]
+    spec = FeatureSpec(rate_hz=10.0, window_s=3.0, test_crops=3)
+    views = test_views(sequence, spec)
+    assert [len(v) for v in views] == [50, 30, 30, 30]
+    assert [float(v[0, 0]) for v in views] == [0.0, 0.0, 10.0, 20.0]
+    assert len(test_views(sequence[:25], spec)) == 1  # shorter than a window: nothing to crop
+    assert len(test_views(sequence, FeatureSpec())) == 1

@@ -121,3 +121,41 @@ def test_errors_are_actionable(static_dataset: GestureDataset) -> None:
     odd.loc[0, "gesture"] = "juggle"
     with pytest.raises(ValueError, match="juggle"):
         train_model(GestureDataset(manifest=pd.DataFrame(odd), pose=static_dataset.pose), "static", tiny("static"))
+
+
+def test_geometry_augmentation_turns_scales_and_keeps_velocities_consistent(dynamic_dataset: GestureDataset) -> None:
+    from gesture_model.features import sequence_pose_slices
+    from gesture_model.train import _Trainer, build_sequences
+
+    preset = tiny("dynamic", rotate_deg=30.0, scale_jitter=0.2, amplitude_jitter=0.3)
+    data = build_sequences(dynamic_dataset.select(subjects=["S1"]).clips(), preset, training=False)
+    sequence = data.variants[0][0]
+    trainer = _Trainer(preset, sequence.shape[1], seed=0)
+    augmented = trainer._augment(sequence)
+    position, velocity = sequence_pose_slices(preset.features)
+    assert velocity is not None and augmented.shape == sequence.shape
+    assert not np.allclose(augmented[:, position], sequence[:, position])
+    xyz = augmented[:, position].reshape(len(sequence), -1, 3)
+    # Velocities are still the derivative of the augmented positions (all transforms are linear).
+    derivative = np.diff(xyz, axis=0) * preset.features.rate_hz
+    assert np.allclose(augmented[1:, velocity].reshape(len(sequence) - 1, -1, 3), derivative, atol=1e-3)
+    # Hands (not body-frame positions) are left alone.
+    rest = np.ones(sequence.shape[1], bool)
+    rest[position] = rest[velocity] = False
+    assert np.array_equal(augmented[:, rest], sequence[:, rest])
+    # Without augmentation settings nothing changes.
+    plain = _Trainer(tiny("dynamic"), sequence.shape[1], seed=0)
+    assert plain._augment(sequence) is sequence
+
+
+def test_time_warp_keeps_the_length_the_ends_and_the_order(dynamic_dataset: GestureDataset) -> None:
+    from gesture_model.train import _Trainer, build_sequences
+
+    preset = tiny("dynamic", time_warp=0.5, min_window_s=0.0, max_window_s=0.0)
+    data = build_sequences(dynamic_dataset.select(subjects=["S1"]).clips(), preset, training=False)
+    sequence = data.variants[0][0]
+    ramp = np.tile(np.arange(len(sequence), dtype=np.float32)[:, None], (1, sequence.shape[1]))
+    warped = _Trainer(preset, sequence.shape[1], seed=3)._time_warp(ramp)
+    assert warped.shape == ramp.shape
+    assert warped[0, 0] == pytest.approx(0.0) and warped[-1, 0] == pytest.approx(len(sequence) - 1)
+    assert np.all(np.diff(warped[:, 0]) > 0) and not np.allclose(warped[:, 0], ramp[:, 0])
