@@ -4,7 +4,8 @@ for a ladder of variants from the paper's model to ``best``; prints one JSON lin
 Static ladder: paper -> body-frame pose (shoulder origin and scale), one frame -> + mirrored copies ->
 + hand landmarks -> + last 10 frames averaged -> best (+ standardised inputs, 3 networks averaged).
 Dynamic ladder: best without hand landmarks, best without the canonical arm, best with a 3-step kernel,
-best. Takes about 10-20 minutes on two cores. Needs an imported dataset with hands (``make model``).
+best without the geometry augmentation, best without hand dropout, best with test-time crops, best. Takes
+about 10-25 minutes on two cores. Needs an imported dataset with hands (``make model``).
 
 Run: .venv/bin/python benchmarks/gesture_ablation.py [--data data/datasets/iri] [--task static|dynamic|both]
 """
@@ -47,6 +48,10 @@ def dynamic_ladder() -> list[tuple[str, Preset]]:
         ("best_without_canonical_arm", replace(best, features=replace(best.features, canonical_arm=False),
                                                train=replace(best.train, mirror=True))),
         ("best_kernel_3", replace(best, model={**best.model, "kernel_size": 3, "channels": (64, 64)})),
+        ("best_without_geometry_augmentation", replace(best, train=replace(
+            best.train, rotate_deg=0.0, scale_jitter=0.0, amplitude_jitter=0.0, time_warp=0.0))),
+        ("best_without_hand_dropout", replace(best, train=replace(best.train, hand_dropout=0.0))),
+        ("best_with_test_crops", replace(best, features=replace(best.features, test_crops=3))),
         ("best", best),
     ]
 

@@ -33,11 +33,10 @@ UPPER_BODY = tuple(range(25))  # face, arms, hands and hips: legs carry nothing 
 ARMS_AND_TORSO = (0, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24)
 
 FeatureKind = Literal["raw", "normalized"]
-HandFeatures = Literal["landmarks", "summary", "both"]
+HandFeatures = Literal["landmarks", "summary"]
 FINGERTIPS = (4, 8, 12, 16, 20)
 INDEX_MCP, PINKY_MCP = 5, 17
 HAND_BLOCK = {"landmarks": N_HAND * 3 + 1, "summary": len(FINGERTIPS) + 2 + 3 + 1}
-HAND_BLOCK["both"] = HAND_BLOCK["landmarks"] + HAND_BLOCK["summary"]
 
 
 @dataclass(frozen=True)
@@ -192,10 +191,6 @@ def hand_shape(hands: np.ndarray, detected: np.ndarray, spec: FeatureSpec) -> np
     if spec.hand_features == "summary":
         return _hand_summary(shape, flags).reshape(*shape.shape[:-3], -1)
     parts = [shape.reshape(*shape.shape[:-2], -1), flags[..., None]]
-    if spec.hand_features == "both":
-        # The summary's palm normal and pointing direction make hand orientation explicit (palm to the
-        # camera pushes "back", palm down presses "slowdown"), next to the raw shape.
-        parts.append(_hand_summary(shape, flags))
     return np.concatenate(parts, axis=-1).reshape(*shape.shape[:-3], -1)
 
 
@@ -440,45 +435,3 @@ class SingleFrameFeatures:
                 out[start + self.hand_block - 1] = 1.0
         return out
 
-
-TRAJECTORY_JOINTS = (13, 14, 15, 16)  # elbows and wrists: the joints whose paths make a dynamic gesture
-
-
-def trajectory_summary(sequence: np.ndarray, spec: FeatureSpec) -> np.ndarray:
-    """Per-clip statistics of a (L, D) sequence of :func:`sequence_features` (a second learner's input).
-
-    Per body-frame coordinate and velocity: mean, standard deviation, min and max over time; the mean
-    hand block (shape and how often each hand was found); for each elbow and wrist, the shape of its
-    path: the principal direction of its motion (absolute components: a push and a pull share an
-    axis), how much of the motion lies along it, the net displacement from the first to the last third
-    (push vs pull), and the dominant frequency and its share of the power along that direction (waving
-    and shaking are oscillations, beckoning and pushing are not).
-    """
-    position_slice, velocity_slice = sequence_pose_slices(spec)
-    xyz = sequence[:, position_slice]
-    parts = [xyz.mean(0), xyz.std(0), xyz.min(0), xyz.max(0)]
-    if velocity_slice is not None:
-        velocity = sequence[:, velocity_slice]
-        parts += [np.abs(velocity).mean(0), velocity.std(0), velocity.min(0), velocity.max(0)]
-    parts += [sequence[:, block].mean(0) for block in hand_feature_slices(spec)]
-    points = xyz.reshape(len(sequence), -1, 3)
-    third = max(1, len(sequence) // 3)
-    frequencies = np.fft.rfftfreq(len(sequence), d=1.0 / spec.rate_hz)
-    for joint in TRAJECTORY_JOINTS:
-        if joint not in spec.landmarks:
-            continue
-        path = points[:, spec.landmarks.index(joint)]
-        centred = path - path.mean(0)
-        _, singular, axes = np.linalg.svd(centred, full_matrices=False)
-        energy = singular**2
-        along = centred @ axes[0]
-        power = np.abs(np.fft.rfft(along)) ** 2
-        power[0] = 0.0
-        peak = int(np.argmax(power)) if len(power) > 1 else 0
-        parts.append(np.concatenate([
-            np.abs(axes[0]),
-            [energy[0] / max(energy.sum(), 1e-9), float(np.sqrt(energy.sum() / len(path)))],
-            path[-third:].mean(0) - path[:third].mean(0),
-            [frequencies[peak], power[peak] / max(power.sum(), 1e-9)],
-        ]))
-    return np.concatenate(parts).astype(np.float32)

@@ -160,9 +160,12 @@ def _presets() -> dict[tuple[str, str], Preset]:
             train=paper_train,
         ),
         # Body-frame arms and hands with velocities at 10 Hz, the gesturing arm mirrored to one side, hand
-        # dropouts bridged, random 2-3 s crops at five speeds. The network is a 1D CNN with a one-step
-        # kernel (128 units per step, then mean and max over the window; wider kernels did worse), three
-        # of them averaged.
+        # dropouts bridged, random 2-3 s crops at five speeds. Each crop is turned about the vertical axis
+        # (+-15 degrees), its body proportions (+-10%) and motion amplitude (+-20%) jittered and its tempo
+        # warped (+-20%), and a hand is hidden for the whole crop 15% of the time: other people, other
+        # camera angles, a hand detector failing at 6 m. The network is a 1D CNN with a one-step kernel
+        # (128 units per step, then mean and max over the window; wider kernels did worse), three of them
+        # averaged; up to 120 epochs (the 200 before cost time and chose no better).
         ("dynamic", "best"): Preset(
             name="best",
             task="dynamic",
@@ -171,8 +174,9 @@ def _presets() -> dict[tuple[str, str], Preset]:
             architecture="temporal_cnn",
             model={"channels": (128,), "kernel_size": 1, "dropout": 0.2, "standardize": True},
             train=TrainConfig(
-                optimizer="adamw", lr=5e-3, weight_decay=1e-2, batch_size=64, max_epochs=200, eval_every=10,
+                optimizer="adamw", lr=5e-3, weight_decay=1e-2, batch_size=64, max_epochs=120, eval_every=10,
                 label_smoothing=0.1, speeds=(0.8, 0.9, 1.0, 1.1, 1.25), min_window_s=2.0, max_window_s=3.0,
+                rotate_deg=15.0, scale_jitter=0.1, amplitude_jitter=0.2, time_warp=0.2, hand_dropout=0.15,
                 inner_folds=3, ensemble=3, calibrate=True, reject_coverage=0.95,
             ),
         ),
@@ -298,13 +302,18 @@ def _optimizer(model: nn.Module, config: TrainConfig) -> torch.optim.Optimizer:
                              weight_decay=config.weight_decay, foreach=True)
 
 
-def _pad(sequences: Sequence[np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
+def _pad_arrays(sequences: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     length = max(len(s) for s in sequences)
     batch = np.zeros((len(sequences), length, sequences[0].shape[1]), np.float32)
     mask = np.zeros((len(sequences), length), dtype=bool)
     for row, sequence in enumerate(sequences):
         batch[row, : len(sequence)] = sequence
         mask[row, : len(sequence)] = True
+    return batch, mask
+
+
+def _pad(sequences: Sequence[np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
+    batch, mask = _pad_arrays(sequences)
     return torch.from_numpy(batch), torch.from_numpy(mask)
 
 
@@ -376,81 +385,94 @@ class _Trainer:
             length = int(self.rng.integers(min_steps, min(max_steps, len(sequence)) + 1))
             start = int(self.rng.integers(0, len(sequence) - length + 1))
             sequence = sequence[start : start + length]
-        if self.config.time_warp and len(sequence) > 3:
-            sequence = self._time_warp(sequence)
         if spec.sequence_steps:
             return evenly_spaced(sequence, spec.sequence_steps).reshape(-1)
         return sequence
 
-    def _time_warp(self, sequence: np.ndarray) -> np.ndarray:
-        """Resample a crop along a random smooth monotone time axis (people speed up and slow down
-        within a gesture); velocities are scaled by the local speed so that they stay derivatives."""
-        length = len(sequence)
-        knots = 1.0 + self.config.time_warp * self.rng.uniform(-1.0, 1.0, size=4)
-        rate = np.interp(np.linspace(0, 3, length - 1), np.arange(4), knots)
-        positions = np.concatenate([[0.0], np.cumsum(rate)])
-        positions *= (length - 1) / positions[-1]
-        low = np.minimum(np.floor(positions).astype(np.intp), length - 2)
-        share = (positions - low)[:, None].astype(np.float32)
-        out = (1 - share) * sequence[low] + share * sequence[low + 1]
+    def _time_warp(self, batch: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+        """Resample each padded crop ``(B, T, D)`` of ``lengths`` steps along a random smooth monotone
+        time axis (people speed up and slow down within a gesture); velocities are scaled by the local
+        speed so that they stay derivatives. Padding steps come out as copies of valid steps."""
+        count, steps = batch.shape[:2]
+        last = np.maximum(lengths - 1, 1).astype(np.float64)[:, None]
+        knots = 1.0 + self.config.time_warp * self.rng.uniform(-1.0, 1.0, size=(count, 4))
+        # The local speed: linear between four knots spread over each crop.
+        u = np.minimum(3.0 * np.arange(steps - 1)[None, :] / np.maximum(last - 1, 1), 3.0)
+        knot = np.minimum(np.floor(u).astype(np.intp), 2)
+        frac = u - knot
+        rows = np.arange(count)[:, None]
+        rate = knots[rows, knot] * (1 - frac) + knots[rows, knot + 1] * frac
+        rate[np.arange(steps - 1)[None, :] >= last] = 0.0
+        positions = np.concatenate([np.zeros((count, 1)), np.cumsum(rate, axis=1)], axis=1)
+        positions *= last / np.maximum(positions[rows[:, 0], lengths - 1][:, None], 1e-9)
+        positions = np.minimum(positions, last)
+        low = np.minimum(np.floor(positions).astype(np.intp), np.maximum(lengths - 2, 0)[:, None])
+        share = (positions - low)[..., None].astype(np.float32)
+        out = (1 - share) * batch[rows, low] + share * batch[rows, np.minimum(low + 1, steps - 1)]
         if self.pose_slices is not None and self.pose_slices[1] is not None:
-            local = np.gradient(positions).astype(np.float32)[:, None]
-            out[:, self.pose_slices[1]] *= local
+            # Local speed: central differences, one-sided at each crop's first and last step.
+            step = np.diff(positions, axis=1)
+            before = np.concatenate([step[:, :1], step], axis=1)
+            after = np.concatenate([step, step[:, -1:]], axis=1)
+            index = np.arange(steps)[None, :]
+            local = np.where(index == 0, after, np.where(index >= lengths[:, None] - 1, before, 0.5 * (before + after)))
+            out[..., self.pose_slices[1]] *= local.astype(np.float32)[..., None]
         return out.astype(np.float32)
 
-    def _geometry(self, sequence: np.ndarray) -> np.ndarray:
-        """Rotation about the vertical axis, body proportions and motion amplitude of one crop, applied
-        to the body-frame landmarks and (being linear) to their velocities alike."""
+    def _geometry(self, batch: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """Rotation about the vertical axis, body proportions and motion amplitude of each padded crop
+        ``(B, T, D)``, applied to the body-frame landmarks and (being linear) to their velocities alike."""
         config = self.config
-        if self.pose_slices is None or not (config.rotate_deg or config.scale_jitter or config.amplitude_jitter):
-            return sequence
+        assert self.pose_slices is not None
         position_slice, velocity_slice = self.pose_slices
-        out = sequence.copy()
-        xyz = out[:, position_slice].reshape(len(out), -1, 3)
-        velocity = None if velocity_slice is None else out[:, velocity_slice].reshape(len(out), -1, 3)
-        amplitude = 1.0 + config.amplitude_jitter * self.rng.uniform(-1.0, 1.0)
-        mean = xyz.mean(axis=0, keepdims=True)
-        angle = np.deg2rad(config.rotate_deg * self.rng.uniform(-1.0, 1.0))
+        count, steps = batch.shape[:2]
+        out = batch.copy()
+        xyz = out[..., position_slice].reshape(count, steps, -1, 3)
+        weights = mask.astype(np.float32)[:, :, None, None]
+        mean = (xyz * weights).sum(axis=1, keepdims=True) / np.maximum(weights.sum(axis=1, keepdims=True), 1.0)
+        amplitude = np.asarray(1.0 + config.amplitude_jitter * self.rng.uniform(-1.0, 1.0, size=count), np.float32)
+        angle = np.deg2rad(config.rotate_deg * self.rng.uniform(-1.0, 1.0, size=count))
         cos, sin = np.cos(angle), np.sin(angle)
+        zero, one = np.zeros(count), np.ones(count)
         # x right, y down, z towards the camera: a turn about y mixes x and z.
-        transform = np.array([[cos, 0.0, sin], [0.0, 1.0, 0.0], [-sin, 0.0, cos]])
-        transform = transform * (1.0 + config.scale_jitter * self.rng.uniform(-1.0, 1.0, size=3))[None, :]
-        transform = transform.astype(np.float32)
-        xyz = (mean + amplitude * (xyz - mean)) @ transform
-        out[:, position_slice] = xyz.reshape(len(out), -1)
-        if velocity is not None:
-            out[:, velocity_slice] = (amplitude * velocity @ transform).reshape(len(out), -1)
+        transform = np.stack([np.stack([cos, zero, sin], 1), np.stack([zero, one, zero], 1),
+                              np.stack([-sin, zero, cos], 1)], 1)
+        transform = transform * (1.0 + config.scale_jitter * self.rng.uniform(-1.0, 1.0, size=(count, 1, 3)))
+        transform = transform.astype(np.float32)[:, None]  # (B, 1, 3, 3), applied to row vectors
+        scaled = mean + amplitude[:, None, None, None] * (xyz - mean)
+        out[..., position_slice] = (scaled @ transform).reshape(count, steps, -1)
+        if velocity_slice is not None:
+            velocity = out[..., velocity_slice].reshape(count, steps, -1, 3)
+            out[..., velocity_slice] = (amplitude[:, None, None, None] * velocity @ transform).reshape(count, steps, -1)
         return out
 
-    def _augment(self, sequence: np.ndarray) -> np.ndarray:
-        """Geometry augmentation, then hand dropout for a whole sequence (as if the hand detector had
-        failed throughout)."""
-        if self.preset.features.sequence_steps:
-            return sequence
-        sequence = self._geometry(sequence)
-        if not (self.config.hand_dropout and self.hand_slices):
-            return sequence
-        out = sequence
-        for block in self.hand_slices:
-            if self.rng.random() < self.config.hand_dropout:
-                out = out.copy() if out is sequence else out
-                out[:, block] = 0.0
-        return out
+    def _augment(self, batch: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """Time warp and geometry augmentation of padded crops ``(B, T, D)``, then hand dropout for whole
+        crops (as if the hand detector had failed throughout)."""
+        config = self.config
+        if config.time_warp and batch.shape[1] > 3:
+            batch = self._time_warp(batch, mask.sum(axis=1))
+        if self.pose_slices is not None and (config.rotate_deg or config.scale_jitter or config.amplitude_jitter):
+            batch = self._geometry(batch, mask)
+        if config.hand_dropout and self.hand_slices:
+            for block in self.hand_slices:
+                batch[self.rng.random(len(batch)) < config.hand_dropout, :, block] = 0.0
+        return batch
 
     def _sequence_epoch(self, data: SequenceData) -> None:
         count = len(data.labels)
         size = self.config.batch_size or count
         for batch in np.array_split(self.rng.permutation(count), max(1, int(np.ceil(count / size)))):
-            chosen = [self._augment(self._crop(data.variants[i][int(self.rng.integers(len(data.variants[i])))]))
-                      for i in batch]
+            chosen = [self._crop(data.variants[i][int(self.rng.integers(len(data.variants[i])))]) for i in batch]
             y = torch.from_numpy(data.labels[batch])
             if self.preset.features.sequence_steps:
                 self._step(torch.from_numpy(np.stack(chosen)), y)
             else:
-                x, mask = _pad(chosen)
+                padded, mask = _pad_arrays(chosen)
+                x = torch.from_numpy(self._augment(padded, mask))
                 if self.config.noise_std:
                     x = x + self.config.noise_std * torch.randn_like(x)
-                self._step(x, y, mask)
+                self._step(x, y, torch.from_numpy(mask))
 
     @torch.no_grad()
     def clip_logits(self, data: StaticData | SequenceData) -> torch.Tensor:

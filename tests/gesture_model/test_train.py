@@ -125,37 +125,43 @@ def test_errors_are_actionable(static_dataset: GestureDataset) -> None:
 
 def test_geometry_augmentation_turns_scales_and_keeps_velocities_consistent(dynamic_dataset: GestureDataset) -> None:
     from gesture_model.features import sequence_pose_slices
-    from gesture_model.train import _Trainer, build_sequences
+    from gesture_model.train import _pad_arrays, _Trainer, build_sequences
 
-    preset = tiny("dynamic", rotate_deg=30.0, scale_jitter=0.2, amplitude_jitter=0.3)
-    data = build_sequences(dynamic_dataset.select(subjects=["S1"]).clips(), preset, training=False)
-    sequence = data.variants[0][0]
-    trainer = _Trainer(preset, sequence.shape[1], seed=0)
-    augmented = trainer._augment(sequence)
+    preset = tiny("dynamic", rotate_deg=30.0, scale_jitter=0.2, amplitude_jitter=0.3, time_warp=0.0, hand_dropout=0.0)
+    data = build_sequences(dynamic_dataset.select(subjects=["S1", "S2"]).clips(), preset, training=False)
+    # Crops of different lengths in one padded batch.
+    batch, mask = _pad_arrays([data.variants[0][0], data.variants[-1][0][:20]])
+    trainer = _Trainer(preset, batch.shape[2], seed=0)
+    augmented = trainer._augment(batch, mask)
     position, velocity = sequence_pose_slices(preset.features)
-    assert velocity is not None and augmented.shape == sequence.shape
-    assert not np.allclose(augmented[:, position], sequence[:, position])
-    xyz = augmented[:, position].reshape(len(sequence), -1, 3)
-    # Velocities are still the derivative of the augmented positions (all transforms are linear).
-    derivative = np.diff(xyz, axis=0) * preset.features.rate_hz
-    assert np.allclose(augmented[1:, velocity].reshape(len(sequence) - 1, -1, 3), derivative, atol=1e-3)
-    # Hands (not body-frame positions) are left alone.
-    rest = np.ones(sequence.shape[1], bool)
-    rest[position] = rest[velocity] = False
-    assert np.array_equal(augmented[:, rest], sequence[:, rest])
+    assert velocity is not None and augmented.shape == batch.shape
+    for row, length in enumerate(mask.sum(axis=1)):
+        before, after = batch[row, :length], augmented[row, :length]
+        assert not np.allclose(after[:, position], before[:, position])
+        xyz = after[:, position].reshape(length, -1, 3)
+        # Velocities are still the derivative of the augmented positions (all transforms are linear).
+        derivative = np.diff(xyz, axis=0) * preset.features.rate_hz
+        assert np.allclose(after[1:, velocity].reshape(length - 1, -1, 3), derivative, atol=1e-3)
+        # Hands (not body-frame positions) are left alone.
+        rest = np.ones(batch.shape[2], bool)
+        rest[position] = rest[velocity] = False
+        assert np.array_equal(after[:, rest], before[:, rest])
     # Without augmentation settings nothing changes.
-    plain = _Trainer(tiny("dynamic"), sequence.shape[1], seed=0)
-    assert plain._augment(sequence) is sequence
+    plain = _Trainer(tiny("dynamic", rotate_deg=0.0, scale_jitter=0.0, amplitude_jitter=0.0, time_warp=0.0,
+                          hand_dropout=0.0), batch.shape[2], seed=0)
+    assert plain._augment(batch, mask) is batch
 
 
-def test_time_warp_keeps_the_length_the_ends_and_the_order(dynamic_dataset: GestureDataset) -> None:
-    from gesture_model.train import _Trainer, build_sequences
+def test_time_warp_keeps_each_crops_length_ends_and_order() -> None:
+    from gesture_model.train import _pad_arrays, _Trainer
 
-    preset = tiny("dynamic", time_warp=0.5, min_window_s=0.0, max_window_s=0.0)
-    data = build_sequences(dynamic_dataset.select(subjects=["S1"]).clips(), preset, training=False)
-    sequence = data.variants[0][0]
-    ramp = np.tile(np.arange(len(sequence), dtype=np.float32)[:, None], (1, sequence.shape[1]))
-    warped = _Trainer(preset, sequence.shape[1], seed=3)._time_warp(ramp)
-    assert warped.shape == ramp.shape
-    assert warped[0, 0] == pytest.approx(0.0) and warped[-1, 0] == pytest.approx(len(sequence) - 1)
-    assert np.all(np.diff(warped[:, 0]) > 0) and not np.allclose(warped[:, 0], ramp[:, 0])
+    preset = tiny("dynamic", time_warp=0.5)
+    width = preset.features.per_frame_dim
+    ramps = [np.tile(np.arange(n, dtype=np.float32)[:, None], (1, width)) for n in (30, 21)]
+    batch, mask = _pad_arrays(ramps)
+    warped = _Trainer(preset, width, seed=3)._time_warp(batch, mask.sum(axis=1))
+    assert warped.shape == batch.shape
+    for row, length in enumerate((30, 21)):
+        values = warped[row, :length, 0]
+        assert values[0] == pytest.approx(0.0) and values[-1] == pytest.approx(length - 1, abs=1e-4)
+        assert np.all(np.diff(values) > 0) and not np.allclose(values, ramps[row][:, 0])
