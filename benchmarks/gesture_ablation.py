@@ -4,7 +4,7 @@ for a ladder of variants from the paper's model to ``best``; prints one JSON lin
 Static ladder: paper -> body-frame pose (shoulder origin and scale), one frame -> + mirrored copies ->
 + hand landmarks -> + last 10 frames averaged -> best (+ standardised inputs, 3 networks averaged).
 Dynamic ladder: best without hand landmarks, best without the canonical arm, best with a 3-step kernel,
-best without the geometry augmentation, best without hand dropout, best with test-time crops, best. Takes
+best with geometry augmentation and hand dropout, best with test-time crops, best. Takes
 about 10-25 minutes on two cores. Needs an imported dataset with hands (``make model``).
 
 Run: .venv/bin/python benchmarks/gesture_ablation.py [--data data/datasets/iri] [--task static|dynamic|both]
@@ -48,9 +48,8 @@ def dynamic_ladder() -> list[tuple[str, Preset]]:
         ("best_without_canonical_arm", replace(best, features=replace(best.features, canonical_arm=False),
                                                train=replace(best.train, mirror=True))),
         ("best_kernel_3", replace(best, model={**best.model, "kernel_size": 3, "channels": (64, 64)})),
-        ("best_without_geometry_augmentation", replace(best, train=replace(
-            best.train, rotate_deg=0.0, scale_jitter=0.0, amplitude_jitter=0.0, time_warp=0.0))),
-        ("best_without_hand_dropout", replace(best, train=replace(best.train, hand_dropout=0.0))),
+        ("best_with_geometry_augmentation_and_hand_dropout", replace(best, train=replace(
+            best.train, rotate_deg=15.0, scale_jitter=0.1, amplitude_jitter=0.2, time_warp=0.2, hand_dropout=0.15))),
         ("best_with_test_crops", replace(best, features=replace(best.features, test_crops=3))),
         ("best", best),
     ]
@@ -61,7 +60,9 @@ def main() -> int:
     parser.add_argument("--data", type=Path, default=Path("data/datasets/iri"))
     parser.add_argument("--task", default="both", choices=("static", "dynamic", "both"))
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--variants", default="", help="comma-separated variant names to run (default: all)")
     args = parser.parse_args()
+    wanted = {name for name in args.variants.split(",") if name}
     try:
         dataset = GestureDataset.load(args.data)
     except ValueError as error:
@@ -74,6 +75,8 @@ def main() -> int:
         ladder = static_ladder() if task == "static" else dynamic_ladder()
         rows = []
         for name, preset in ladder:
+            if wanted and name not in wanted:
+                continue
             metrics = loso(dataset, task, preset, workers=args.workers)
             rows.append({"variant": name, "accuracy": round(metrics["accuracy"], 4),
                          "macro_f1": round(metrics["macro_f1"], 4),

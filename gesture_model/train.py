@@ -160,12 +160,11 @@ def _presets() -> dict[tuple[str, str], Preset]:
             train=paper_train,
         ),
         # Body-frame arms and hands with velocities at 10 Hz, the gesturing arm mirrored to one side, hand
-        # dropouts bridged, random 2-3 s crops at five speeds. Each crop is turned about the vertical axis
-        # (+-15 degrees), its body proportions (+-10%) and motion amplitude (+-20%) jittered and its tempo
-        # warped (+-20%), and a hand is hidden for the whole crop 15% of the time: other people, other
-        # camera angles, a hand detector failing at 6 m. The network is a 1D CNN with a one-step kernel
-        # (128 units per step, then mean and max over the window; wider kernels did worse), three of them
-        # averaged; up to 120 epochs (the 200 before cost time and chose no better).
+        # dropouts bridged, random 2-3 s crops at five speeds. The network is a 1D CNN with a one-step
+        # kernel (128 units per step, then mean and max over the window; wider kernels did worse), two of
+        # them averaged (three scored about 0.005 macro-F1 more over two seeds and put the 8-fold LOSO
+        # over two minutes). Geometry augmentation, hand dropout and test-time crops (TrainConfig and
+        # FeatureSpec options) measured no better on all eight folds; see docs/gesture_model.md.
         ("dynamic", "best"): Preset(
             name="best",
             task="dynamic",
@@ -174,10 +173,9 @@ def _presets() -> dict[tuple[str, str], Preset]:
             architecture="temporal_cnn",
             model={"channels": (128,), "kernel_size": 1, "dropout": 0.2, "standardize": True},
             train=TrainConfig(
-                optimizer="adamw", lr=5e-3, weight_decay=1e-2, batch_size=64, max_epochs=120, eval_every=10,
+                optimizer="adamw", lr=5e-3, weight_decay=1e-2, batch_size=64, max_epochs=200, eval_every=10,
                 label_smoothing=0.1, speeds=(0.8, 0.9, 1.0, 1.1, 1.25), min_window_s=2.0, max_window_s=3.0,
-                rotate_deg=15.0, scale_jitter=0.1, amplitude_jitter=0.2, time_warp=0.2, hand_dropout=0.15,
-                inner_folds=3, ensemble=3, calibrate=True, reject_coverage=0.95,
+                inner_folds=3, ensemble=2, calibrate=True, reject_coverage=0.95,
             ),
         ),
     }
