@@ -184,3 +184,19 @@ def test_the_fast_single_frame_path_gives_the_general_answer(static_checkpoint: 
             reject=False)
         assert fast.label == general.label
         assert fast.probabilities == pytest.approx(general.probabilities, abs=1e-5)
+
+
+def test_test_time_crops_agree_between_training_code_and_predictor(dynamic_model: TrainedModel,
+                                                                   dynamic_dataset: GestureDataset,
+                                                                   tmp_path: Path) -> None:
+    # The same weights with test_crops on: evaluation (clip_logits) and the deployed predictor must
+    # average the same views, so that LOSO figures describe the checkpoint's behaviour.
+    spec = replace(dynamic_model.preset.features, test_crops=2, window_s=1.5)
+    cropped = replace(dynamic_model, preset=replace(dynamic_model.preset, features=spec))
+    predictor = GesturePredictor.from_checkpoint(cropped.save(tmp_path / "crops.pt"))
+    clips = dynamic_dataset.select(subjects=["S4"]).clips()
+    direct, deployed = predict_clips(cropped, clips), predict_clips_with(predictor, clips)
+    assert [r["predicted"] for r in direct] == [r["predicted"] for r in deployed]
+    np.testing.assert_allclose([r["confidence"] for r in direct], [r["confidence"] for r in deployed], atol=1e-5)
+    plain = predict_clips(dynamic_model, clips)
+    assert not np.allclose([r["confidence"] for r in plain], [r["confidence"] for r in direct])
