@@ -162,7 +162,7 @@ def _presets() -> dict[tuple[str, str], Preset]:
         # Body-frame arms and hands with velocities at 10 Hz, the gesturing arm mirrored to one side, hand
         # dropouts bridged, random 2-3 s crops at five speeds. The network is a 1D CNN with a one-step
         # kernel (128 units per step, then mean and max over the window; wider kernels did worse), two of
-        # them averaged (three scored about 0.005 macro-F1 more over two seeds and put the 8-fold LOSO
+        # them averaged (three scored about 0.01 macro-F1 more over three seeds and put the 8-fold LOSO
         # over two minutes). Geometry augmentation, hand dropout and test-time crops (TrainConfig and
         # FeatureSpec options) measured no better on all eight folds; see docs/gesture_model.md.
         ("dynamic", "best"): Preset(
