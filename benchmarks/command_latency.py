@@ -132,6 +132,23 @@ async def run(base: str, block_id: int, commands: int, clients: int, server_pid:
     }
 
 
+def machine_stalls(seconds: float = 3.0) -> dict[str, float]:
+    """How often this machine stalls a process that does nothing but sleep 0.5 ms at a time.
+
+    On a virtual machine the host may deschedule a virtual CPU for tens of milliseconds; such a stall
+    lands in the command latencies too, whatever the server does. Measured just before the run (no
+    server yet), so the figure can be read against the machine it came from."""
+    oversleep_ms: list[float] = []
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end:
+        before = time.perf_counter()
+        time.sleep(0.0005)
+        oversleep_ms.append((time.perf_counter() - before) * 1000 - 0.5)
+    return {"stalls_over_5ms_per_s": round(sum(g > 5 for g in oversleep_ms) / seconds, 1),
+            "oversleep_p99_ms": round(statistics.quantiles(oversleep_ms, n=100)[98], 3),
+            "oversleep_max_ms": round(max(oversleep_ms), 1)}
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--commands", type=int, default=1000)
@@ -144,6 +161,7 @@ def main() -> int:
     parser.add_argument("--database-url", help="an empty database to use instead of SQLite in a temporary folder, "
                         "e.g. postgresql+psycopg://postgres@127.0.0.1:5432/bench")
     args = parser.parse_args()
+    stalls = machine_stalls()
     with tempfile.TemporaryDirectory(prefix="command-latency-") as tmp:
         data_dir = Path(tmp) / "data"
         blocks = prepare_paper_study(data_dir, {"wizard": "experimenter", "observer": "analyst"}, PASSWORD,
@@ -155,7 +173,7 @@ def main() -> int:
             result = asyncio.run(run(base, blocks["gestures"], args.commands, args.clients, pid,
                                      None if args.no_compression else "deflate"))
     result["database"] = (args.database_url or "sqlite").split(":", 1)[0].split("+", 1)[0]
-    result.update(time_scale=args.time_scale, event_log_sync=args.sync)
+    result.update(time_scale=args.time_scale, event_log_sync=args.sync, machine=stalls)
     print(json.dumps(result))
     return 0
 
