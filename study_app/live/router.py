@@ -204,8 +204,6 @@ def pair_camera(
     participant = studies.get_participant(db, study=study, code=code)
     target = back if back.startswith("/studies/") else f"/studies/{slug}/participants/{code}"
     try:
-        if participant.excluded:  # also a deleted participant (consent withdrawn): nothing is recorded
-            raise PairingError(f"Participant {participant.code} is {participant.status}; pair no camera to them.")
         pairing.pair_to_participant(db, kind="camera", code=pairing_code, study=study, participant=participant,
                                     actor=user.username, experimenter_id=user.id)
     except PairingError as exc:

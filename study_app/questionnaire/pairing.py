@@ -214,8 +214,12 @@ def pair_to_participant(
 ) -> DevicePairing:
     """The console's pairing of a device to a participant: pair it and audit `<kind>.pair`.
 
-    Adds to the caller's transaction; the caller commits (after anything else it records).
+    Adds to the caller's transaction; the caller commits (after anything else it records). Refused
+    for an excluded participant, and so for a deleted one: no device is paired to record anything more.
     """
+    if participant.excluded:
+        state = "deleted (consent withdrawn)" if participant.status == "deleted" else "excluded"
+        raise PairingError(f"Participant {participant.code} is {state}; pair no {kind} to them.")
     device = pair_device(
         db, code=code, kind=kind, study=study, participant=participant, label=f"{kind} of {participant.code}"
     )

@@ -127,8 +127,6 @@ def pair_tablet(
     experimenter_id: int | None = None,
 ) -> DevicePairing:
     """Pair the tablet showing `code` to the participant (a tablet paired to them before is revoked)."""
-    if participant.excluded:
-        raise QuestionnaireConflict(f"Participant {participant.code} is excluded; pair no tablet to them.")
     device = pairing_service.pair_to_participant(
         db,
         kind=TABLET,
