@@ -434,4 +434,3 @@ class SingleFrameFeatures:
                 out[start : start + self.hand_block - 1] = relative.reshape(-1) * (1.0 / size)
                 out[start + self.hand_block - 1] = 1.0
         return out
-

@@ -199,12 +199,11 @@ class GesturePredictor:
 
     def logits(self, inputs: np.ndarray) -> np.ndarray:
         """Logits of prepared inputs; static frames are averaged into one row."""
+        batch = np.asarray(inputs, dtype=np.float32)
         if self._numpy is not None:
-            batch = np.asarray(inputs, dtype=np.float32)
             if self.task == "static":
                 return self._numpy(batch).mean(axis=0)
             return self._numpy(batch)[0]
-        batch = np.asarray(inputs, dtype=np.float32)
         with torch.inference_mode():
             if self.task == "dynamic" and self.spec.test_crops and batch.ndim == 3:
                 views = test_views(batch[0], self.spec)  # averaged like clip_logits in training
@@ -223,9 +222,7 @@ class GesturePredictor:
 
     def prediction_from_logits(self, logits: np.ndarray, *, reject: bool = True,
                                timestamp: float | None = None) -> Prediction:
-        scaled = np.asarray(logits, dtype=np.float64) / self.temperature
-        exp = np.exp(scaled - scaled.max())
-        probabilities = (exp / exp.sum()).tolist()
+        probabilities = softmax(logits, self.temperature).tolist()
         best = max(range(len(probabilities)), key=probabilities.__getitem__)
         confidence = probabilities[best]
         accepted = not reject or confidence >= self.threshold

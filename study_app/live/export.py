@@ -80,14 +80,12 @@ def export_gestures(db: Session, settings: Any, *, study_slug: str, out: str | P
     import pandas as pd
 
     from gesture_model.datasets import MANIFEST_COLUMNS, GestureDataset, clip_id_for
-    from study_app.studies.service import get_study
+    from study_app.studies.service import DELETED, get_study
 
     if pre_s < 0 or post_s < 0 or pre_s + post_s <= 0:
         raise ValueError("pre_s and post_s must not be negative and must span some time")
     study = get_study(db, slug=study_slug)
     rows, pose = [], {}
-    from study_app.studies.service import DELETED
-
     # A deleted participant (consent withdrawn) has no recordings left; left out here all the same.
     participants = db.scalars(select(Participant).where(Participant.study_id == study.id,
                                                         Participant.status != DELETED).order_by(Participant.id))
