@@ -126,6 +126,7 @@ def _fold(args: tuple[GestureDataset, str, str | Preset, str, list[str], int]) -
     scored = metrics_from_predictions(rows, trained.preset.labels)
     return {
         "subject": held_out,
+        "train_subjects": train_subjects,
         "accuracy": scored["accuracy"],
         "macro_f1": scored["macro_f1"],
         "n": scored["n"],
@@ -147,9 +148,13 @@ def loso(
     seed: int = 0,
     workers: int | None = None,
     subjects: Sequence[str] | None = None,
+    train_subjects_per_fold: int | None = None,
 ) -> dict[str, Any]:
     """Leave-one-subject-out: for each subject, train on all the others (nested selection inside) and
-    test on it. Returns pooled metrics over all held-out predictions plus ``folds``."""
+    test on it. Returns pooled metrics over all held-out predictions plus ``folds``.
+
+    ``train_subjects_per_fold``: train each fold on only this many of the other subjects, drawn at random
+    (seeded by ``seed`` and the held-out subject): the points of a learning curve."""
     chosen = preset if isinstance(preset, Preset) else get_preset(task, preset)
     data = dataset.select(kind=task)
     all_subjects = data.subjects()
@@ -159,10 +164,17 @@ def loso(
         raise ValueError(f"subjects {unknown} are not in the dataset ({all_subjects})")
     if len(all_subjects) < 3:
         raise ValueError("leave-one-subject-out with nested selection needs at least 3 subjects")
-    jobs = [
-        (data, task, preset, subject, [s for s in all_subjects if s != subject], seed)
-        for subject in held_out_subjects
-    ]
+    if train_subjects_per_fold is not None and not 3 <= train_subjects_per_fold < len(all_subjects):
+        raise ValueError(f"train_subjects_per_fold must be 3 to {len(all_subjects) - 1} (nested selection "
+                         f"needs 3 training subjects), not {train_subjects_per_fold}")
+    jobs = []
+    for subject in held_out_subjects:
+        others = [s for s in all_subjects if s != subject]
+        if train_subjects_per_fold is not None:
+            draw = np.random.default_rng([seed, all_subjects.index(subject)])
+            others = sorted(draw.choice(others, train_subjects_per_fold, replace=False).tolist(),
+                            key=all_subjects.index)
+        jobs.append((data, task, preset, subject, others, seed))
     started = time.perf_counter()
     workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
     if workers == 1:
@@ -177,6 +189,7 @@ def loso(
         "task": task,
         "preset": chosen.name,
         "seed": seed,
+        "train_subjects_per_fold": train_subjects_per_fold,
         "folds": folds,
         "mean_fold_accuracy": float(np.mean([f["accuracy"] for f in folds])),
         "seconds": time.perf_counter() - started,

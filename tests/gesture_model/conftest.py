@@ -147,6 +147,11 @@ def static_dataset() -> GestureDataset:
 
 
 @pytest.fixture(scope="session")
+def five_subject_static_dataset() -> GestureDataset:
+    return synthetic_static_dataset(n_subjects=5)
+
+
+@pytest.fixture(scope="session")
 def static_dataset_with_hands(static_dataset: GestureDataset) -> GestureDataset:
     return with_hands(static_dataset)
 

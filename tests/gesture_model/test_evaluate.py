@@ -63,3 +63,24 @@ def test_explicit_split_reports_overlap(static_dataset: GestureDataset) -> None:
     held_out = evaluate_model(trained, static_dataset, ["S4"])
     assert held_out["subjects"] == ["S4"] and held_out["overlap_with_training_subjects"] == []
     assert evaluate_model(trained, static_dataset, ["S1"])["overlap_with_training_subjects"] == ["S1"]
+
+
+def test_loso_learning_curve_trains_each_fold_on_k_other_subjects(
+        five_subject_static_dataset: GestureDataset) -> None:
+    dataset = five_subject_static_dataset
+    result = loso(dataset, "static", _tiny_static(), workers=1, train_subjects_per_fold=3, seed=1)
+    assert result["train_subjects_per_fold"] == 3
+    draws = []
+    for fold in result["folds"]:
+        assert len(fold["train_subjects"]) == 3
+        assert fold["subject"] not in fold["train_subjects"]
+        draws.append(tuple(fold["train_subjects"]))
+    # Reproducible from the seed, and drawn afresh per fold (not one fixed trio for everybody).
+    again = loso(dataset, "static", _tiny_static(), workers=1, train_subjects_per_fold=3, seed=1,
+                 subjects=["S1"])
+    assert tuple(again["folds"][0]["train_subjects"]) == draws[0]
+    assert len(set(draws)) > 1
+    with pytest.raises(ValueError, match="train_subjects_per_fold"):
+        loso(dataset, "static", _tiny_static(), workers=1, train_subjects_per_fold=2)
+    with pytest.raises(ValueError, match="train_subjects_per_fold"):
+        loso(dataset, "static", _tiny_static(), workers=1, train_subjects_per_fold=5)
