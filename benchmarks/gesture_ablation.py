@@ -4,7 +4,8 @@ for a ladder of variants from the paper's model to ``best``; prints one JSON lin
 Static ladder: paper -> body-frame pose (shoulder origin and scale), one frame -> + mirrored copies ->
 + hand landmarks -> + last 10 frames averaged -> best (+ standardised inputs, 3 networks averaged).
 Dynamic ladder: best without hand landmarks, best without the canonical arm, best with a 3-step kernel,
-best with geometry augmentation and hand dropout, best with test-time crops, best. Takes
+best with geometry augmentation and hand dropout, best with test-time crops, best without the
+no_gesture examples from static clips, best. Takes
 about 10-25 minutes on two cores. Needs an imported dataset with hands (``make model``).
 
 Run: .venv/bin/python benchmarks/gesture_ablation.py [--data data/datasets/iri] [--task static|dynamic|both]
@@ -51,6 +52,7 @@ def dynamic_ladder() -> list[tuple[str, Preset]]:
         ("best_with_geometry_augmentation_and_hand_dropout", replace(best, train=replace(
             best.train, rotate_deg=15.0, scale_jitter=0.1, amplitude_jitter=0.2, time_warp=0.2, hand_dropout=0.15))),
         ("best_with_test_crops", replace(best, features=replace(best.features, test_crops=3))),
+        ("best_without_static_as_none", replace(best, train=replace(best.train, static_as_none=0))),
         ("best", best),
     ]
 

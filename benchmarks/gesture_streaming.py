@@ -15,13 +15,14 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from gesture_model.datasets import Clip, GestureDataset
 from gesture_model.predict import NO_GESTURE, GesturePredictor, StreamingPredictor
-from gesture_model.train import train_model
+from gesture_model.train import get_preset, train_model
 
 TRAIN = ["S1", "S2", "S3", "S4", "S5", "S6"]
 TEST = ["S7", "S8"]
@@ -43,6 +44,8 @@ def play(stream: StreamingPredictor, clip: Clip) -> tuple[list[object], list[flo
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=Path("data/datasets/iri"))
+    parser.add_argument("--static-as-none", type=int, default=None,
+                        help="static clips per subject the dynamic model learns as no_gesture (default: the preset's)")
     args = parser.parse_args()
     try:
         dataset = GestureDataset.load(args.data)
@@ -50,7 +53,10 @@ def main() -> int:
         print(f"{error}\n(run `make model` first)", file=sys.stderr)
         return 2
     static = GesturePredictor(train_model(dataset, "static", "best", subjects=TRAIN).to_checkpoint())
-    dynamic = GesturePredictor(train_model(dataset, "dynamic", "best", subjects=TRAIN).to_checkpoint())
+    dynamic_preset = get_preset("dynamic", "best")
+    if args.static_as_none is not None:
+        dynamic_preset = replace(dynamic_preset, train=replace(dynamic_preset.train, static_as_none=args.static_as_none))
+    dynamic = GesturePredictor(train_model(dataset, "dynamic", dynamic_preset, subjects=TRAIN).to_checkpoint())
     stream = StreamingPredictor(static=static, dynamic=dynamic)
     held_out = dataset.select(subjects=TEST)
     timings: list[float] = []
@@ -70,6 +76,7 @@ def main() -> int:
     print(json.dumps({
         "benchmark": "gesture_streaming",
         "train_subjects": TRAIN,
+        "dynamic_static_as_none": dynamic_preset.train.static_as_none,
         "test_subjects": TEST,
         "frames": len(timings),
         "update_median_us": round(float(np.median(timings)) * 1e6, 1),

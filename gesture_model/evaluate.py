@@ -22,7 +22,7 @@ import torch
 from sklearn.metrics import confusion_matrix, precision_recall_fscore_support
 
 from gesture_model.datasets import Clip, GestureDataset
-from gesture_model.predict import GesturePredictor
+from gesture_model.predict import NO_GESTURE, GesturePredictor
 from gesture_model.train import (
     Preset,
     TrainedModel,
@@ -48,7 +48,10 @@ def classification_metrics(y_true: Sequence[str], y_pred: Sequence[str], labels:
     precision, recall, f1, support = precision_recall_fscore_support(
         y_true, y_pred, labels=labels, zero_division=0
     )
-    matrix = confusion_matrix(y_true, y_pred, labels=labels)
+    # A prediction outside `labels` (the no_gesture of a dynamic model trained with that extra label)
+    # is wrong for every class; the matrix shows it as a last column (and an empty row).
+    matrix_labels = labels + sorted(set(y_pred) - set(labels))
+    matrix = confusion_matrix(y_true, y_pred, labels=matrix_labels)
     return {
         "accuracy": float(np.mean(np.asarray(y_true) == np.asarray(y_pred))),
         "macro_f1": float(np.mean(f1)),
@@ -56,7 +59,7 @@ def classification_metrics(y_true: Sequence[str], y_pred: Sequence[str], labels:
             label: {"precision": float(p), "recall": float(r), "f1": float(f), "support": int(s)}
             for label, p, r, f, s in zip(labels, precision, recall, f1, support, strict=True)
         },
-        "confusion": {"labels": labels, "matrix": matrix.astype(int).tolist()},
+        "confusion": {"labels": matrix_labels, "matrix": matrix.astype(int).tolist()},
         "n": len(y_true),
     }
 
@@ -84,6 +87,8 @@ def predict_clips(trained: TrainedModel, clips: Sequence[Clip]) -> list[dict[str
 
 
 def metrics_from_predictions(rows: Sequence[dict[str, Any]], labels: Sequence[str]) -> dict[str, Any]:
+    """Scores over the gesture labels: a model's own no_gesture label is an answer, never a class scored."""
+    labels = [label for label in labels if label != NO_GESTURE]
     metrics = classification_metrics([r["true"] for r in rows], [r["predicted"] for r in rows], labels)
     distances = sorted({int(r["distance_m"]) for r in rows})
     metrics["by_distance"] = {}

@@ -225,7 +225,8 @@ class GesturePredictor:
         probabilities = softmax(logits, self.temperature).tolist()
         best = max(range(len(probabilities)), key=probabilities.__getitem__)
         confidence = probabilities[best]
-        accepted = not reject or confidence >= self.threshold
+        # A model with a no_gesture label (dynamic, static_as_none) may itself say that nothing happens.
+        accepted = (not reject or confidence >= self.threshold) and self.labels[best] != NO_GESTURE
         return Prediction(
             label=self.labels[best] if accepted else NO_GESTURE,
             confidence=confidence,

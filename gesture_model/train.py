@@ -13,6 +13,7 @@ subject handed to :func:`train_model` as test data therefore never influences it
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -48,7 +49,7 @@ from gesture_model.models import (
     build_model,
     config_to_dict,
 )
-from gesture_model.predict import motion_energy, softmax
+from gesture_model.predict import NO_GESTURE, motion_energy, softmax
 
 Task = Literal["static", "dynamic"]
 TASKS: tuple[str, ...] = ("static", "dynamic")
@@ -82,6 +83,10 @@ class TrainConfig:
     scale_jitter: float = 0.0  # per-axis body proportions, factors 1 +- this
     amplitude_jitter: float = 0.0  # motion scaled about the crop's mean pose, factors 1 +- this
     time_warp: float = 0.0  # non-uniform tempo: the local speed varies by up to this share
+    # dynamic: this many static clips of each training subject (people raising an arm into a pose and
+    # holding it), one per static gesture in turn, are examples of an extra label `no_gesture`, so that a
+    # live window learns to stay silent on them (0: none; the label set then has no `no_gesture`)
+    static_as_none: int = 0
     inner_folds: int = 4
     ensemble: int = 1  # final models trained with different seeds, logits averaged
     calibrate: bool = False
@@ -100,6 +105,8 @@ class TrainConfig:
             raise ValueError("hand_dropout and label_smoothing must be in [0, 1)")
         if self.reject_coverage is not None and not 0 < self.reject_coverage <= 1:
             raise ValueError("reject_coverage must be in (0, 1]")
+        if self.static_as_none < 0:
+            raise ValueError("static_as_none must be >= 0")
         if not self.speeds or any(s <= 0 for s in self.speeds):
             raise ValueError("speeds must be positive factors")
         if not (0 <= self.scale_jitter < 1 and 0 <= self.amplitude_jitter < 1 and 0 <= self.time_warp < 1
@@ -118,8 +125,11 @@ class Preset:
     labels: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        if not self.labels:
-            object.__setattr__(self, "labels", LABELS[self.task])
+        if self.train.static_as_none and self.task != "dynamic":
+            raise ValueError("static_as_none is for the dynamic task")
+        # no_gesture is a label exactly when static_as_none asks for it (also after dataclasses.replace).
+        gestures = tuple(label for label in self.labels or LABELS[self.task] if label != NO_GESTURE)
+        object.__setattr__(self, "labels", gestures + ((NO_GESTURE,) if self.train.static_as_none else ()))
 
 
 def _presets() -> dict[tuple[str, str], Preset]:
@@ -164,7 +174,9 @@ def _presets() -> dict[tuple[str, str], Preset]:
         # kernel (128 units per step, then mean and max over the window; wider kernels did worse), two of
         # them averaged (three scored about 0.01 macro-F1 more over three seeds and put the 8-fold LOSO
         # over two minutes). Geometry augmentation, hand dropout and test-time crops (TrainConfig and
-        # FeatureSpec options) measured no better on all eight folds; see docs/gesture_model.md.
+        # FeatureSpec options) measured no better on all eight folds; see docs/gesture_model.md. Eight
+        # static clips per training subject are examples of no_gesture: on unseen people holding a pose
+        # the live window then says no_gesture in 87% of its answers instead of 17%.
         ("dynamic", "best"): Preset(
             name="best",
             task="dynamic",
@@ -175,7 +187,7 @@ def _presets() -> dict[tuple[str, str], Preset]:
             train=TrainConfig(
                 optimizer="adamw", lr=5e-3, weight_decay=1e-2, batch_size=64, max_epochs=200, eval_every=10,
                 label_smoothing=0.1, speeds=(0.8, 0.9, 1.0, 1.1, 1.25), min_window_s=2.0, max_window_s=3.0,
-                inner_folds=3, ensemble=2, calibrate=True, reject_coverage=0.95,
+                static_as_none=8, inner_folds=3, ensemble=2, calibrate=True, reject_coverage=0.95,
             ),
         ),
     }
@@ -197,6 +209,8 @@ def get_preset(task: str, preset: str) -> Preset:
 
 def clip_label(clip: Clip, labels: Sequence[str], *, mirrored: bool = False) -> int:
     gesture = MIRROR_LABELS.get(clip.gesture, clip.gesture) if mirrored else clip.gesture
+    if NO_GESTURE in labels and clip.meta["kind"] == "static":
+        gesture = NO_GESTURE  # a held pose, to a dynamic model: static_as_none
     if gesture not in labels:
         raise ValueError(f"clip {clip.clip_id}: gesture {gesture!r} is not one of the labels {list(labels)}")
     return labels.index(gesture)
@@ -666,6 +680,18 @@ def motion_threshold_of(clips: Sequence[Clip], spec: FeatureSpec) -> float:
     return float(MOTION_SHARE * np.quantile(energies, 0.05)) if energies else 0.0
 
 
+def none_clips(dataset: GestureDataset, subjects: Sequence[str], per_subject: int) -> list[Clip]:
+    """``per_subject`` static clips of each subject, one per static gesture in turn (first repetitions
+    first): the `no_gesture` examples of a dynamic model trained with ``static_as_none``."""
+    chosen = []
+    for subject in subjects:
+        clips = dataset.select(kind="static", subjects=[subject]).clips()
+        order = {gesture: rank for rank, gesture in enumerate(STATIC_GESTURES)}
+        clips.sort(key=lambda c: (int(c.meta["repetition"]), order.get(c.gesture, len(order)), c.clip_id))
+        chosen += clips[:per_subject]
+    return chosen
+
+
 def train_model(
     dataset: GestureDataset,
     task: str,
@@ -692,6 +718,14 @@ def train_model(
     unknown = sorted({c.gesture for c in clips} - set(chosen.labels))
     if unknown:
         raise ValueError(f"gestures {unknown} are not labels of the {task} task {list(chosen.labels)}")
+    gesture_clips = clips
+    if chosen.train.static_as_none:
+        negatives = none_clips(dataset, data.subjects(), chosen.train.static_as_none)
+        if not negatives:
+            warnings.warn(f"the dataset has no static clips of {data.subjects()}: the {chosen.name!r} dynamic "
+                          "model learns no no_gesture examples (live windows of people holding still may get "
+                          "gesture answers)", stacklevel=2)
+        clips = gesture_clips + negatives
     cache: FeatureCache = {}
     selection = select_epochs(clips, chosen, seed, cache)
     temperature = fit_temperature(selection.validation_logits, selection.validation_labels) if chosen.train.calibrate else 1.0
@@ -724,7 +758,7 @@ def train_model(
     fps = [float(c.meta["fps"]) for c in clips if float(c.meta["fps"]) > 0]
     return TrainedModel(
         default_fps=float(np.median(fps)) if fps else 20.0,
-        motion_threshold=motion_threshold_of(clips, chosen.features) if task == "dynamic" else 0.0,
+        motion_threshold=motion_threshold_of(gesture_clips, chosen.features) if task == "dynamic" else 0.0,
         preset=chosen,
         model=model,
         model_config=config_to_dict(_config_object(chosen.architecture, trainer.model_config)),

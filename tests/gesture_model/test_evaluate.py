@@ -13,6 +13,7 @@ from gesture_model.evaluate import (
     classification_metrics,
     evaluate_model,
     loso,
+    metrics_from_predictions,
     plot_confusion,
     write_confusion_csv,
 )
@@ -84,3 +85,14 @@ def test_loso_learning_curve_trains_each_fold_on_k_other_subjects(
         loso(dataset, "static", _tiny_static(), workers=1, train_subjects_per_fold=2)
     with pytest.raises(ValueError, match="train_subjects_per_fold"):
         loso(dataset, "static", _tiny_static(), workers=1, train_subjects_per_fold=5)
+
+
+def test_a_no_gesture_answer_is_wrong_for_every_class_and_shown_in_the_matrix() -> None:
+    rows = [{"true": t, "predicted": p, "distance_m": 4, "accepted": True}
+            for t, p in (("a", "a"), ("a", "no_gesture"), ("b", "b"), ("b", "b"))]
+    metrics = metrics_from_predictions(rows, ["a", "b", "no_gesture"])
+    assert list(metrics["per_class"]) == ["a", "b"]  # a model's own no_gesture label is not scored
+    assert metrics["accuracy"] == pytest.approx(3 / 4)
+    assert metrics["per_class"]["a"]["recall"] == pytest.approx(0.5)
+    assert metrics["macro_f1"] == pytest.approx((2 / 3 + 1.0) / 2)
+    assert metrics["confusion"] == {"labels": ["a", "b", "no_gesture"], "matrix": [[1, 0, 1], [0, 2, 0], [0, 0, 0]]}

@@ -9,13 +9,15 @@ import pandas as pd
 import pytest
 import torch
 
-from gesture_model.datasets import GestureDataset
+from gesture_model.datasets import DYNAMIC_GESTURES, GestureDataset
+from gesture_model.predict import NO_GESTURE, GesturePredictor
 from gesture_model.train import (
     PRESETS,
     Preset,
     build_static,
     fit_temperature,
     get_preset,
+    none_clips,
     rejection_threshold,
     subject_folds,
     train_model,
@@ -90,7 +92,8 @@ def test_held_out_subjects_cannot_influence_training(static_dataset: GestureData
 
 def test_dynamic_training_runs_on_sequences(dynamic_dataset: GestureDataset) -> None:
     preset = tiny("dynamic", max_epochs=30, eval_every=10)
-    trained = train_model(dynamic_dataset, "dynamic", preset, subjects=["S1", "S2", "S3"])
+    with pytest.warns(UserWarning, match="no static clips"):  # best learns no_gesture from static clips
+        trained = train_model(dynamic_dataset, "dynamic", preset, subjects=["S1", "S2", "S3"])
     assert trained.metrics["validation_accuracy"] > 0.6
     assert trained.default_fps in (10.0, 20.0) and trained.motion_threshold > 0
 
@@ -165,3 +168,25 @@ def test_time_warp_keeps_each_crops_length_ends_and_order() -> None:
         values = warped[row, :length, 0]
         assert values[0] == pytest.approx(0.0) and values[-1] == pytest.approx(length - 1, abs=1e-4)
         assert np.all(np.diff(values) > 0) and not np.allclose(values, ramps[row][:, 0])
+
+
+def test_static_as_none_teaches_the_dynamic_model_a_no_gesture_label(
+        dynamic_dataset: GestureDataset, static_dataset: GestureDataset) -> None:
+    both = GestureDataset(manifest=pd.concat([dynamic_dataset.manifest, static_dataset.manifest], ignore_index=True),
+                          pose={**dynamic_dataset.pose, **static_dataset.pose})
+    preset = tiny("dynamic", max_epochs=30, eval_every=10, static_as_none=2)
+    assert preset.labels[-1] == NO_GESTURE and preset.labels[:-1] == DYNAMIC_GESTURES
+    assert replace(preset, train=replace(preset.train, static_as_none=0)).labels == DYNAMIC_GESTURES
+    trained = train_model(both, "dynamic", preset, subjects=["S1", "S2", "S3"])
+    # 9 dynamic clips per subject plus 2 static ones, one per static gesture in turn.
+    assert trained.metrics["n_clips"] == 3 * (9 + 2)
+    assert [c.gesture for c in none_clips(both, ["S1"], 2)] == ["right", "left"]  # the fixture's order
+    predictor = GesturePredictor(trained.to_checkpoint())
+    assert predictor.labels[-1] == NO_GESTURE
+    held_still = static_dataset.clip("S4-static-static_1_1m")
+    window = np.repeat(held_still.pose[-1:], 30, axis=0)
+    answer = predictor.predict(window, fps=10.0, reject=False)
+    assert answer.label in predictor.labels
+    assert answer.accepted == (answer.label != NO_GESTURE)  # no_gesture is never an accepted gesture
+    with pytest.raises(ValueError, match="dynamic task"):
+        replace(get_preset("static", "best"), train=replace(get_preset("static", "best").train, static_as_none=1))
