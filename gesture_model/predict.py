@@ -316,7 +316,8 @@ class StreamingPredictor:
     prediction from the last ``static.spec.predict_frames`` frames with a person; every ``hop_s``
     seconds, once ``min_window_s`` of frames is held, a dynamic prediction over the window. Dynamic
     predictions are :data:`NO_GESTURE` when the wrists barely move (below the model's motion
-    threshold) or when a person was found in fewer than ``min_detected`` of the window's frames.
+    threshold), when a person was found in fewer than ``min_detected`` of the window's frames, or when
+    the model answers its own ``no_gesture`` class (dynamic models trained with ``static_as_none``).
     """
 
     static: GesturePredictor | None = None
