@@ -16,12 +16,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
 
-from gesture_model.datasets import GestureDataset
+from _gesture_data import imported_dataset  # benchmarks/_gesture_data.py: the script folder is on sys.path
+
 from gesture_model.evaluate import loso
 from gesture_model.train import Preset, get_preset
 
@@ -65,11 +65,7 @@ def main() -> int:
     parser.add_argument("--variants", default="", help="comma-separated variant names to run (default: all)")
     args = parser.parse_args()
     wanted = {name for name in args.variants.split(",") if name}
-    try:
-        dataset = GestureDataset.load(args.data)
-    except ValueError as error:
-        print(f"{error}\n(run `make model` first)", file=sys.stderr)
-        return 2
+    dataset = imported_dataset(args.data)
     tasks = ("static", "dynamic") if args.task == "both" else (args.task,)
     result: dict[str, object] = {"benchmark": "gesture_ablation", "protocol": "nested leave-one-subject-out"}
     started = time.perf_counter()

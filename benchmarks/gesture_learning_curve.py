@@ -16,13 +16,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
+from _gesture_data import imported_dataset  # benchmarks/_gesture_data.py: the script folder is on sys.path
 
-from gesture_model.datasets import GestureDataset
 from gesture_model.evaluate import loso
 
 
@@ -35,11 +34,7 @@ def main() -> int:
     parser.add_argument("--draws", type=int, default=2, help="random draws of the k subjects (seeds 0..)")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     args = parser.parse_args()
-    try:
-        dataset = GestureDataset.load(args.data)
-    except ValueError as error:
-        print(f"{error}\n(run `make model` first)", file=sys.stderr)
-        return 2
+    dataset = imported_dataset(args.data)
     others = len(dataset.select(kind=args.task).subjects()) - 1
     sizes = [int(k) for k in args.sizes.split(",") if k] or sorted({3, 5, others})
     started = time.perf_counter()

@@ -13,11 +13,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 import time
 from pathlib import Path
 
-from gesture_model.datasets import GestureDataset
+from _gesture_data import imported_dataset  # benchmarks/_gesture_data.py: the script folder is on sys.path
+
 from gesture_model.evaluate import loso
 
 TARGET_SECONDS = 120.0
@@ -31,11 +31,7 @@ def main() -> int:
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    try:
-        dataset = GestureDataset.load(args.data)
-    except ValueError as error:
-        print(f"{error}\n(run `make model` or `gesture-model import-iri SRC {args.data}` first)", file=sys.stderr)
-        return 2
+    dataset = imported_dataset(args.data)
     started = time.perf_counter()
     metrics = loso(dataset, args.task, args.preset, seed=args.seed, workers=args.workers)
     seconds = time.perf_counter() - started

@@ -13,14 +13,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from _gesture_data import imported_dataset  # benchmarks/_gesture_data.py: the script folder is on sys.path
 
-from gesture_model.datasets import Clip, GestureDataset
+from gesture_model.datasets import Clip
 from gesture_model.predict import NO_GESTURE, GesturePredictor, StreamingPredictor
 from gesture_model.train import get_preset, train_model
 
@@ -47,11 +47,7 @@ def main() -> int:
     parser.add_argument("--static-as-none", type=int, default=None,
                         help="static clips per subject the dynamic model learns as no_gesture (default: the preset's)")
     args = parser.parse_args()
-    try:
-        dataset = GestureDataset.load(args.data)
-    except ValueError as error:
-        print(f"{error}\n(run `make model` first)", file=sys.stderr)
-        return 2
+    dataset = imported_dataset(args.data)
     static = GesturePredictor(train_model(dataset, "static", "best", subjects=TRAIN).to_checkpoint())
     dynamic_preset = get_preset("dynamic", "best")
     if args.static_as_none is not None:

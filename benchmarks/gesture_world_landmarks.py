@@ -23,6 +23,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
+from _gesture_data import imported_dataset  # benchmarks/_gesture_data.py: the script folder is on sys.path
 
 from gesture_model.datasets import GestureDataset
 from gesture_model.evaluate import loso
@@ -75,11 +76,7 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     args = parser.parse_args()
-    try:
-        dataset = GestureDataset.load(args.data)
-    except ValueError as error:
-        print(f"{error}\n(run `make model` first)", file=sys.stderr)
-        return 2
+    dataset = imported_dataset(args.data)
     dynamic = dataset.manifest[dataset.manifest["kind"] == "dynamic"]
     jobs = [(row.clip_id, str(args.source / row.subject / "dynamic_videos" / f"{Path(row.source).stem}.avi"))
             for row in dynamic.itertuples()]
