@@ -683,10 +683,10 @@ def motion_threshold_of(clips: Sequence[Clip], spec: FeatureSpec) -> float:
 def none_clips(dataset: GestureDataset, subjects: Sequence[str], per_subject: int) -> list[Clip]:
     """``per_subject`` static clips of each subject, one per static gesture in turn (first repetitions
     first): the `no_gesture` examples of a dynamic model trained with ``static_as_none``."""
+    order = {gesture: rank for rank, gesture in enumerate(STATIC_GESTURES)}
     chosen = []
     for subject in subjects:
         clips = dataset.select(kind="static", subjects=[subject]).clips()
-        order = {gesture: rank for rank, gesture in enumerate(STATIC_GESTURES)}
         clips.sort(key=lambda c: (int(c.meta["repetition"]), order.get(c.gesture, len(order)), c.clip_id))
         chosen += clips[:per_subject]
     return chosen
