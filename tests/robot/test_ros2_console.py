@@ -20,6 +20,7 @@ pytest.importorskip(
 
 from fastapi.testclient import TestClient  # noqa: E402
 from geometry_msgs.msg import Twist  # noqa: E402
+from robot.stream_checks import assert_streamed_at  # noqa: E402
 from robot.test_ros2_robot import DOMAIN_ID, Ros2Peer, odometry  # noqa: E402
 from sqlalchemy.orm import Session  # noqa: E402
 from support import login, make_user  # noqa: E402
@@ -108,8 +109,10 @@ def test_the_console_drives_a_ros2_robot(
             result = receive(ws, is_event("command.result"))["event"]["payload"]
             assert result["status"] == "completed" and result["name"] == "move_closer"
             wait_until(lambda: bool(twists(robot_side)) and twists(robot_side)[-1] == (0.0, 0.0), what="zero")
-            moving = twists(robot_side)[:-1]
-            assert len(moving) >= 8 and set(moving) == {(0.3, 0.0)}  # 0.5 s at 20 Hz, then zero
+            *moving, zero = robot_side.arrivals("/cmd_vel")
+            assert {(m.msg.linear.x, m.msg.angular.z) for m in moving} == {(0.3, 0.0)}
+            assert_streamed_at([m.t for m in moving], rate_hz=20.0, duration_s=0.5)  # 0.15 m at 0.3 m/s
+            assert 0.45 <= zero.t - moving[0].t < 1.0  # never cut short; late only by a stall
 
             # The robot's odometry is what the console shows.
             stop_publishing = threading.Event()

@@ -12,7 +12,6 @@ import contextlib
 import math
 import os
 import socket
-import statistics
 import tempfile
 import threading
 import time
@@ -62,6 +61,7 @@ from rclpy.node import Node  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from rclpy.subscription import Subscription  # noqa: E402
+from robot.stream_checks import assert_streamed_at  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
@@ -221,16 +221,6 @@ async def ends_with_zero(peer: Ros2Peer, topic: str = "/cmd_vel") -> None:
     await eventually(last_is_zero, what=f"a zero on {topic}")
 
 
-def assert_streamed_at(moving: list[Arrival], rate_hz: float, duration_s: float) -> None:
-    """One message per tick; a loaded machine may skip ticks (never burst them), so allow fewer.
-    Arrival times are taken on the peer's own thread, off the adapter's event loop."""
-    expected = round(rate_hz * duration_s)
-    assert 0.8 * expected <= len(moving) <= expected + 1
-    gaps = [b.t - a.t for a, b in zip(moving, moving[1:], strict=False)]
-    assert statistics.median(gaps) == pytest.approx(1 / rate_hz, rel=0.15)
-    assert max(gaps) < 0.3  # velocity controllers time out after about 0.5 s without a message
-
-
 async def test_joins_the_graph_under_its_name_and_namespace(make_robot: RobotFactory, peer: Ros2Peer) -> None:
     robot = await make_robot(node_name="wizard_console", namespace="/lab1", cmd_vel_topic="cmd_vel")
     assert isinstance(robot, RobotAdapter) and robot.kind == "ros2"
@@ -256,7 +246,7 @@ async def test_a_move_streams_twists_at_the_rate_then_zero(make_robot: RobotFact
     arrivals = peer.arrivals("/cmd_vel")
     assert all(type(a.msg) is Twist for a in arrivals)
     moving, zero = arrivals[:-1], arrivals[-1]
-    assert_streamed_at(moving, rate_hz=20.0, duration_s=1.0)
+    assert_streamed_at([m.t for m in moving], rate_hz=20.0, duration_s=1.0)
     assert all(twist_values(a.msg) == (0.3, 0.0) for a in moving)
     assert (moving[0].msg.linear.y, moving[0].msg.linear.z, moving[0].msg.angular.x) == (0.0, 0.0, 0.0)
     assert zero.t - moving[0].t == pytest.approx(1.0, abs=0.1)  # the zero comes at the end, on time
@@ -272,7 +262,7 @@ async def test_turn_right_as_a_stamped_twist(make_robot: RobotFactory, peer: Ros
     await ends_with_zero(peer, "/stamped/cmd_vel")
     arrivals = peer.arrivals("/stamped/cmd_vel")
     assert all(type(a.msg) is TwistStamped for a in arrivals)
-    assert_streamed_at(arrivals[:-1], rate_hz=20.0, duration_s=0.5)
+    assert_streamed_at([m.t for m in arrivals[:-1]], rate_hz=20.0, duration_s=0.5)
     now = time.time()
     for arrival in arrivals:
         header = arrival.msg.header

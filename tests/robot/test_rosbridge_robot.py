@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import asyncio
 import math
-import statistics
 import time
 from collections.abc import AsyncIterator
 from typing import Any
 
 import pytest
-from robot.rosbridge_server import FakeRosbridgeServer, Received
+from robot.rosbridge_server import FakeRosbridgeServer
+from robot.stream_checks import assert_streamed_at
 
 from study_app.clock import monotonic_ns
 from study_app.robot.base import CommandStatus, RobotAdapter, RobotState
@@ -52,17 +52,6 @@ async def zero_arrived(server: FakeRosbridgeServer, topic: str = "/cmd_vel") -> 
         return bool(messages) and messages[-1].get("twist", messages[-1]) == ZERO_TWIST
 
     await server.wait_for(last_is_zero)
-
-
-def assert_streamed_at(moving: list[Received], rate_hz: float, duration_s: float) -> None:
-    """One message per tick of the fixed rate. A loaded machine may stall the loop past a tick:
-    missed ticks are skipped (never sent in a burst), so allow a few fewer, never more. Arrival
-    times are read on the test's event loop, so only the median gap is a clean measure of the rate."""
-    expected = round(rate_hz * duration_s)
-    assert 0.8 * expected <= len(moving) <= expected + 1  # +1: a wake a hair before the end
-    gaps = [b.t - a.t for a, b in zip(moving, moving[1:], strict=False)]
-    assert statistics.median(gaps) == pytest.approx(1 / rate_hz, rel=0.15)
-    assert max(gaps) < 0.3  # velocity controllers time out after about 0.5 s without a message
 
 
 async def test_advertises_its_topics_on_connect(server: FakeRosbridgeServer) -> None:
@@ -114,7 +103,7 @@ async def test_a_move_streams_exact_twists_at_the_rate_then_zero(server: FakeRos
     publishes = server.ops("publish", "/cmd_vel")
     assert publishes[-1].message == {"op": "publish", "topic": "/cmd_vel", "msg": ZERO_TWIST}
     moving = publishes[:-1]
-    assert_streamed_at(moving, rate_hz=20.0, duration_s=1.0)
+    assert_streamed_at([m.t for m in moving], rate_hz=20.0, duration_s=1.0)
     assert all(r.message == {"op": "publish", "topic": "/cmd_vel", "msg": twist(x=0.3)} for r in moving)
     assert publishes[-1].t - moving[0].t == pytest.approx(1.0, abs=0.06)  # zero at the end, on time
     assert result.acknowledged is not None
@@ -129,7 +118,7 @@ async def test_turn_right_as_stamped_twist(server: FakeRosbridgeServer) -> None:
     assert result.status is CommandStatus.COMPLETED
     await zero_arrived(server)
     messages = cmd_vel(server)
-    assert_streamed_at(server.ops("publish", "/cmd_vel")[:-1], rate_hz=20.0, duration_s=0.5)
+    assert_streamed_at([m.t for m in server.ops("publish", "/cmd_vel")[:-1]], rate_hz=20.0, duration_s=0.5)
     now = time.time()
     for msg in messages:
         assert set(msg) == {"header", "twist"}
