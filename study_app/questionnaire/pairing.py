@@ -34,6 +34,7 @@ from study_app.clock import utcnow
 from study_app.questionnaire.exceptions import DeviceNotPaired, PairingCodeInvalid, PairingError
 from study_app.questionnaire.models import DevicePairing
 from study_app.studies.models import Participant, Study
+from study_app.studies.service import DELETED
 
 __all__ = [
     "DEVICE_KINDS",
@@ -218,7 +219,7 @@ def pair_to_participant(
     for an excluded participant, and so for a deleted one: no device is paired to record anything more.
     """
     if participant.excluded:
-        state = "deleted (consent withdrawn)" if participant.status == "deleted" else "excluded"
+        state = "deleted (consent withdrawn)" if participant.status == DELETED else "excluded"
         raise PairingError(f"Participant {participant.code} is {state}; pair no {kind} to them.")
     device = pair_device(
         db, code=code, kind=kind, study=study, participant=participant, label=f"{kind} of {participant.code}"
