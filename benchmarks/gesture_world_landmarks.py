@@ -48,7 +48,8 @@ def world_of_video(job: tuple[str, str]) -> tuple[str, np.ndarray]:
 
 def with_world(dataset: GestureDataset, worlds: dict[str, np.ndarray], depth_only: bool) -> GestureDataset:
     """A copy of ``dataset`` whose dynamic poses carry world coordinates (x, y, z or only z)."""
-    aspect = 4.0 / 3.0  # the feature code puts x and z in units of y: undo that for metric values
+    width, height = dataset.info.get("image_size", (640, 480))
+    aspect = width / height  # the feature code puts x and z in units of y: undo that for metric values
     pose = dict(dataset.pose)
     for clip_id, world in worlds.items():
         image = pose[clip_id]
