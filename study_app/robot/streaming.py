@@ -31,6 +31,10 @@ from study_app.robot.base import (
 from study_app.robot.commands import CommandKind, RobotCommand, head_waypoints
 from study_app.robot.simulated import clamp_head, integrate_pose, wrap_angle
 
+# uvloop (what uvicorn runs) caches loop.time() to the millisecond, so a timer set for a tick can
+# wake with the clock reading up to 1 ms before it: such a wake is the tick, not an early one.
+TICK_TOLERANCE_S = 1.5e-3
+
 
 class LinkDown(ConnectionError):
     """A publish could not reach the robot (no connection, no node). Transports raise a subclass."""
@@ -248,17 +252,22 @@ class StreamingRobotAdapter(BaseRobotAdapter):
             while True:
                 now = loop.time()
                 self._advance(motion, now)
-                if motion.remaining <= 1e-9:
+                # Done, or due to end within the clock's tolerance (a last tick there would be one too many).
+                if motion.remaining <= motion.speed * TICK_TOLERANCE_S:
                     break
-                if motion.changed.is_set() or now >= next_publish - 1e-4:
+                tick_due = now >= next_publish - TICK_TOLERANCE_S
+                if tick_due or motion.changed.is_set():
                     motion.changed.clear()
                     await self._publish_twist(motion.linear, motion.angular)
                     self._base.acknowledge()
                     if not self.has_odometry:
                         self._v, self._w = motion.linear, motion.angular
                     self._notify()
-                    # On the fixed grid; after a stall, skip the missed ticks rather than burst.
-                    next_publish += period * (math.floor((now - next_publish) / period) + 1)
+                    if tick_due:
+                        # On the fixed grid; after a stall, skip the missed ticks rather than burst.
+                        # A clock read a hair before the tick is that tick: the grid moves on by one.
+                        missed = max(0, math.floor((now - next_publish) / period))
+                        next_publish += period * (missed + 1)
                 wake_at = min(next_publish, now + motion.remaining / motion.speed)
                 with contextlib.suppress(TimeoutError):
                     await asyncio.wait_for(motion.changed.wait(), max(0.0, wake_at - loop.time()))

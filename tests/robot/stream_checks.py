@@ -19,8 +19,7 @@ def assert_streamed_at(times: Sequence[float], rate_hz: float, duration_s: float
     expected = round(rate_hz * duration_s)
     gaps = [b - a for a, b in zip(times, times[1:], strict=False)]
     skipped = sum(max(0, round(gap / period) - 1) for gap in gaps)
-    # +1: a wake a hair before the end.
-    assert len(times) <= expected + 1, f"{len(times)} messages for {expected} ticks: a burst"
+    assert len(times) <= expected, f"{len(times)} messages for {expected} ticks: a burst"
     assert len(times) + skipped >= expected - 2, (
         f"{len(times)} messages and {skipped} skipped ticks of {expected}"
     )
