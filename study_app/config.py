@@ -29,6 +29,9 @@ class Settings(BaseSettings):
     login_window_s: int = 15 * 60
 
     robot_adapter: str = "simulated"  # simulated | rosbridge | ros2 | log_only
+    # The robot this server drives. A running block holds it: a second block cannot start on it
+    # until the first ends. Servers sharing one database but driving different robots need different ids.
+    robot_id: str = Field(default="robot", min_length=1, max_length=64)
     rosbridge_url: str = "ws://127.0.0.1:9090"
     # Any other adapter options as a JSON object, e.g. '{"cmd_vel_topic": "/cmd_vel", "stamped": true}'
     # (docs/robot.md lists them); they override the options built from the settings above.
@@ -54,6 +57,9 @@ class Settings(BaseSettings):
     robot_max_command_age_s: float = Field(default=1.0, gt=0)
     auto_accept_threshold: float | None = Field(default=None, gt=0, le=1)
     auto_accept_veto_ms: int = Field(default=1500, ge=0, le=10000)
+    # Dead-man window: a console or remote that commanded a motion and is silent this long (no
+    # heartbeat: a frozen link) has the robot stopped. Its pages send a heartbeat 5 times per window.
+    controller_heartbeat_timeout_s: float = Field(default=0.5, ge=0.1, le=10)
     # SQLite durability of the wizard's event-log writes: "normal" (WAL: survives an app crash, a
     # power cut may lose the last few events; commits take ~0.1 ms) or "full" (fsync each, ~3 ms).
     event_log_sqlite_synchronous: str = Field(default="normal", pattern="^(full|normal)$")

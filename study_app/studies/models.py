@@ -3,7 +3,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import ForeignKey, String, Text, UniqueConstraint
+from sqlalchemy import ForeignKey, Index, String, Text, UniqueConstraint, text
 from sqlalchemy.orm import Mapped, mapped_column, relationship
 
 from study_app.clock import utcnow
@@ -76,7 +76,13 @@ class Block(Base):
     """One participant in one condition."""
 
     __tablename__ = "block"
-    __table_args__ = (UniqueConstraint("participant_id", "period"),)
+    __table_args__ = (
+        UniqueConstraint("participant_id", "period"),
+        # One running block per robot, kept by the database itself: two servers (or two requests)
+        # starting blocks on the same robot at the same moment cannot both succeed.
+        Index("uq_block_running_robot", "robot", unique=True,
+              sqlite_where=text("status = 'running'"), postgresql_where=text("status = 'running'")),
+    )
 
     id: Mapped[int] = mapped_column(primary_key=True)
     participant_id: Mapped[int] = mapped_column(ForeignKey("participant.id", ondelete="CASCADE"))
@@ -86,6 +92,8 @@ class Block(Base):
     status: Mapped[str] = mapped_column(String(16), default="pending")  # pending | running | completed
     started_at: Mapped[datetime | None]
     ended_at: Mapped[datetime | None]
+    # The robot the block ran on (Settings.robot_id), set when it starts; while it runs, it holds it.
+    robot: Mapped[str | None] = mapped_column(String(64))
 
     participant: Mapped[Participant] = relationship(back_populates="blocks")
     condition: Mapped[Condition] = relationship()

@@ -23,5 +23,9 @@ class NotAllowed(WizardError):
     """The connection's role may not do this (an observer triggering a command)."""
 
 
+class RobotBusy(WizardError):
+    """A block cannot start: another block is running on the same robot."""
+
+
 class PredictionNotFound(WizardError):
     """A decision about a prediction that is unknown or decided already."""

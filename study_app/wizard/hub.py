@@ -11,6 +11,7 @@ import contextlib
 import itertools
 import json
 import logging
+import time
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -33,6 +34,10 @@ class Connection:
     id: int = field(default_factory=itertools.count(1).__next__)
     queue: asyncio.Queue[str | None] = field(default_factory=lambda: asyncio.Queue(MAX_QUEUED))
     sender: asyncio.Task[None] | None = None
+    # The dead-man heartbeat (time.monotonic()): when this connection was last heard from, and
+    # whether it has been silent past the runtime's window (its link shows as lost).
+    last_heard: float = field(default_factory=time.monotonic)
+    link_lost: bool = False
 
     @property
     def controls(self) -> bool:
@@ -97,7 +102,8 @@ class Hub:
         return len(targets)
 
     def presence(self, block_id: int) -> list[dict[str, Any]]:
-        return [{"id": c.id, "role": c.role, "actor": c.actor} for c in self.connections(block_id)]
+        return [{"id": c.id, "role": c.role, "actor": c.actor, "link": "lost" if c.link_lost else "live"}
+                for c in self.connections(block_id)]
 
     async def close_all(self) -> None:
         for connection in self.connections():

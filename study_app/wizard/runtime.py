@@ -5,6 +5,14 @@ broadcast) -> `robot.execute` -> event `command.result` with the issued / dispat
 completed stamps (wall and monotonic). Remote-page commands take the same path with source `remote`,
 accepted model suggestions with source `model`. Robot states are pushed to every console as
 `robot.state` messages (ephemeral: the log keeps each command's state after it, not 20 Hz samples).
+
+Dead-man rule: every socket that can move the robot (wizard console, remote page and its gamepad)
+sends a heartbeat a few times a second. A motion belongs to the connection that commanded it (a
+model suggestion accepted automatically belongs to the block's consoles together). When that
+connection closes, or is silent for longer than `heartbeat_timeout_s` (a frozen Wi-Fi link sends
+no FIN), the robot is stopped and `robot.client_lost` is logged with the reason; every console of
+the block sees the connection's link as lost. A connection that owns no running motion stops
+nothing when it goes, so a stale phone of another block cannot stop this block's robot.
 """
 
 from __future__ import annotations
@@ -13,6 +21,7 @@ import asyncio
 import contextlib
 import json
 import logging
+import time
 import uuid
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
@@ -41,6 +50,7 @@ from study_app.wizard.schemas import (
     BlockMessage,
     CommandMessage,
     DecisionMessage,
+    HeartbeatMessage,
     PingMessage,
     PredictionIn,
     PredictionMessage,
@@ -60,6 +70,18 @@ REMOTE_COMMANDS = frozenset({
 _CLIENT_FIELDS_IGNORED = ("type", "ref", "prediction_id", "source", "issued_at_wall", "issued_at_mono_ns")
 MAX_RAW_LOGGED = 300
 STATE_RATE_HZ = 20.0  # robot states pushed to the consoles at most this often
+# The heartbeat both ways: a client sends it, the server echoes it (so a client sees a dead link too).
+HEARTBEAT_TEXT = '{"type":"heartbeat"}'
+HEARTBEATS_PER_WINDOW = 5  # the client's heartbeat interval is the window divided by this
+
+
+@dataclass(frozen=True)
+class _Owned:
+    """A running motion and who answers for it: the connection that commanded it, or None for a
+    command no socket sent (an auto-accepted suggestion), which any live console of the block covers."""
+
+    block_id: int
+    owner: Connection | None
 
 
 @dataclass
@@ -103,7 +125,11 @@ class WizardRuntime:
         robot: RobotAdapter,
         auto_accept: AutoAccept | None = None,
         inline_db: bool = False,
+        heartbeat_timeout_s: float = 0.5,
+        robot_id: str = "robot",
     ) -> None:
+        if heartbeat_timeout_s <= 0:
+            raise ValueError(f"heartbeat_timeout_s must be positive, got {heartbeat_timeout_s}")
         self.bus = EventBus(session_factory, inline=inline_db)
         self.hub = Hub()
         self.robot = robot
@@ -116,6 +142,9 @@ class WizardRuntime:
         self._latest_state: RobotState | None = None
         self._state_flush: asyncio.TimerHandle | None = None
         self._last_state_sent = -1.0
+        self.heartbeat_timeout_s = heartbeat_timeout_s
+        self.robot_id = robot_id  # the robot a block started here holds while it runs
+        self._owned: dict[str, _Owned] = {}  # command id -> its motion's owner, while it runs
         self.bus.subscribe(self._on_event)
 
     # ------------------------------------------------------------ lifecycle
@@ -123,6 +152,7 @@ class WizardRuntime:
     async def start(self) -> None:
         await self.robot.start()
         self._unsubscribe = self.robot.subscribe(self._on_robot_state)
+        self._spawn(self._watch_heartbeats())
 
     async def close(self) -> None:
         if self._unsubscribe is not None:
@@ -202,25 +232,72 @@ class WizardRuntime:
                                 experimenter_id=experimenter_id)
         self.hub.add(connection)
         connection.send({"type": "hello", "role": role, "connection_id": connection.id, "actor": actor,
+                         "heartbeat_ms": round(1000 * self.heartbeat_timeout_s / HEARTBEATS_PER_WINDOW),
                          "commands": command_catalogue(), "snapshot": await self.snapshot(block_id)})
         self.hub.broadcast(block_id, {"type": "presence", "connections": self.hub.presence(block_id)})
         return connection
 
     async def disconnect(self, connection: Connection) -> None:
+        await self.hub.remove(connection)
         if connection.controls:
             # Shielded: the socket's task may be cancelled as it ends; the stop (and its record) must not be.
-            await asyncio.shield(self._spawn(self._client_lost(connection)))
-        await self.hub.remove(connection)
-        self.hub.broadcast(connection.block_id,
-                           {"type": "presence", "connections": self.hub.presence(connection.block_id)})
+            await asyncio.shield(self._spawn(self._client_lost(connection, "closed")))
+        self._broadcast_presence(connection.block_id)
 
-    async def _client_lost(self, connection: Connection) -> None:
-        """The controlling console or remote went away: the robot must not keep driving unsupervised."""
-        await self.robot.on_client_lost()
+    def _broadcast_presence(self, block_id: int) -> None:
+        self.hub.broadcast(block_id, {"type": "presence", "connections": self.hub.presence(block_id)})
+
+    def _unsupervised(self, connection: Connection) -> list[str]:
+        """The running motions that lose their supervision if `connection` is gone."""
+        def covered(owned: _Owned) -> bool:
+            if owned.owner is not None:
+                return owned.owner is not connection
+            return any(c is not connection and c.controls and not c.link_lost
+                       for c in self.hub.connections(owned.block_id))
+
+        return [command_id for command_id, owned in self._owned.items() if not covered(owned)]
+
+    async def _client_lost(self, connection: Connection, reason: str, silent_s: float | None = None) -> None:
+        """A controlling console or remote closed, or went silent: the motions it answered for stop
+        (the robot must not keep driving unsupervised); whatever another connection commanded goes on."""
+        unsupervised = self._unsupervised(connection)
+        if unsupervised:
+            log.warning("wizard: %s (%s) lost (%s): stopping the robot", connection.actor, connection.role, reason)
+            await self.robot.on_client_lost()
         ctx = self._contexts.get(connection.block_id)
         if ctx is not None:
-            await self.bus.publish(**self._event_fields(ctx, "robot.client_lost", connection.actor,
-                                                       {"role": connection.role, "connection_id": connection.id}))
+            payload: dict[str, Any] = {"role": connection.role, "connection_id": connection.id, "reason": reason,
+                                       "stopped": bool(unsupervised), "commands": unsupervised}
+            if silent_s is not None:
+                payload["silent_s"] = round(silent_s, 3)
+            await self.bus.publish(**self._event_fields(ctx, "robot.client_lost", connection.actor, payload))
+
+    async def _watch_heartbeats(self) -> None:
+        """Every fifth of the window: a controlling connection silent past the window has lost its link.
+        A stalled event loop (which cannot read the heartbeats waiting in its sockets) does not count
+        as the clients' silence: the time the watchdog itself was late is forgiven."""
+        period = self.heartbeat_timeout_s / HEARTBEATS_PER_WINDOW
+        last = time.monotonic()
+        while True:
+            await asyncio.sleep(period)
+            now = time.monotonic()
+            stalled = max(0.0, now - last - 2 * period)
+            last = now
+            for connection in self.hub.connections():
+                if not connection.controls or connection.link_lost:
+                    continue
+                connection.last_heard = min(now, connection.last_heard + stalled)
+                silent = now - connection.last_heard
+                if silent > self.heartbeat_timeout_s:
+                    connection.link_lost = True
+                    self._broadcast_presence(connection.block_id)
+                    await self._client_lost(connection, "heartbeat missed", silent)
+
+    def _heard(self, connection: Connection) -> None:
+        connection.last_heard = time.monotonic()
+        if connection.link_lost:  # the link came back (motions it owned were stopped meanwhile)
+            connection.link_lost = False
+            self._broadcast_presence(connection.block_id)
 
     async def serve(self, connection: Connection) -> None:
         """Read the connection's messages until it closes; bad input never ends the session."""
@@ -229,6 +306,10 @@ class WizardRuntime:
         try:
             while True:
                 text = await connection.websocket.receive_text()
+                self._heard(connection)
+                if text == HEARTBEAT_TEXT:
+                    connection.send(HEARTBEAT_TEXT)
+                    continue
                 await self.handle_text(connection, text)
         except WebSocketDisconnect:
             pass
@@ -261,6 +342,9 @@ class WizardRuntime:
         if isinstance(message, PingMessage):
             connection.send({"type": "pong", "t": message.t, "server_mono_ns": monotonic_ns()})
             return
+        if isinstance(message, HeartbeatMessage):  # the same message with other spacing than HEARTBEAT_TEXT
+            connection.send(HEARTBEAT_TEXT)
+            return
         if not connection.controls:
             raise NotAllowed("This is an observer console: it sees everything and can trigger nothing.")
         block_id = connection.block_id
@@ -278,7 +362,7 @@ class WizardRuntime:
         elif isinstance(message, BlockMessage):
             if message.action == "start":
                 await self._transition(block_id, lambda db: service.start_block(
-                    db, block_id=block_id, actor=actor, experimenter_id=experimenter_id))
+                    db, block_id=block_id, actor=actor, robot=self.robot_id, experimenter_id=experimenter_id))
             else:
                 await self._transition(block_id, lambda db: service.complete_block(
                     db, block_id=block_id, actor=actor, force=message.force, experimenter_id=experimenter_id))
@@ -286,7 +370,7 @@ class WizardRuntime:
             await self.receive_prediction(block_id, PredictionIn.model_validate(
                 message.model_dump(exclude={"type", "ref"})), actor=actor)
         elif isinstance(message, DecisionMessage):
-            await self.decide(block_id, message.prediction_id, message.decision, actor=actor)
+            await self.decide(block_id, message.prediction_id, message.decision, actor=actor, owner=connection)
         elif isinstance(message, AutoAcceptMessage):
             await self.set_auto_accept(block_id, AutoAccept(message.enabled, message.threshold, message.veto_ms),
                                        actor=actor)
@@ -324,18 +408,21 @@ class WizardRuntime:
                 raise NotAllowed(f"The remote controller has no {command.name.value} button.")
             if ctx.control_mode != "remote":
                 raise NotAllowed("This block is not a remote-controller block.")
-        if command.name is not CommandName.STOP:  # stopping is always allowed, running block or not
+        # A console's Stop always goes through, running block or not: stopping is never unsafe. A
+        # remote drives its own running block only: a stale phone of another block moves nothing.
+        if command.name is not CommandName.STOP or connection.role == "remote":
             check_block_running(ctx.status)
         if message.prediction_id is not None:
             await self.decide(ctx.block_id, message.prediction_id, "override", actor=connection.actor,
-                              override=command)
-        await self.issue(ctx, command, actor=connection.actor)
+                              override=command, owner=connection)
+        await self.issue(ctx, command, actor=connection.actor, owner=connection)
         return command
 
     async def issue(self, ctx: service.BlockContext, command: RobotCommand, *, actor: str,
-                    prediction_id: str | None = None) -> None:
+                    prediction_id: str | None = None, owner: Connection | None = None) -> None:
         """Log `command.issued`, run the command on the robot, log `command.result` when it ends.
-        Stop goes to the robot before its event is written: pre-empting must not wait for a disk."""
+        Stop goes to the robot before its event is written: pre-empting must not wait for a disk.
+        `owner` is the connection that sent it; its heartbeat keeps the motion going (module doc)."""
         payload: dict[str, Any] = {"command_id": command.id, "name": command.name.value, "source": command.source,
                                    "params": command.params.model_dump(mode="json"),
                                    "issued": _stamp(command.issued_at_wall, command.issued_at_mono_ns)}
@@ -352,11 +439,15 @@ class WizardRuntime:
                 logged.set_result(None)
         else:
             await self.bus.publish(**fields)
+            self._owned[command.id] = _Owned(ctx.block_id, owner)
             self._spawn(self._execute(ctx, command, actor, None))
 
     async def _execute(self, ctx: service.BlockContext, command: RobotCommand, actor: str,
                        logged: asyncio.Future[None] | None) -> None:
-        result = await self.robot.execute(command)
+        try:
+            result = await self.robot.execute(command)
+        finally:
+            self._owned.pop(command.id, None)
         if logged is not None:
             await logged
         stamps = {name: getattr(result, name) for name in ("issued", "dispatched", "acknowledged", "completed")}
@@ -415,8 +506,9 @@ class WizardRuntime:
                 await self.decide(block_id, pending.id, "auto_accept", actor="system")
 
     async def decide(self, block_id: int, prediction_id: str, decision: str, *, actor: str,
-                     override: RobotCommand | None = None) -> None:
-        """accept | reject | override (with the command given instead) | auto_accept | superseded."""
+                     override: RobotCommand | None = None, owner: Connection | None = None) -> None:
+        """accept | reject | override (with the command given instead) | auto_accept | superseded.
+        `owner`: the console that decided (an accepted command's motion is its own)."""
         pending = self._pending.get(block_id)
         if pending is None or pending.id != prediction_id:
             raise PredictionNotFound(f"Prediction {prediction_id} is not waiting for a decision "
@@ -439,7 +531,7 @@ class WizardRuntime:
         await self.bus.publish(**self._event_fields(ctx, "prediction.decision", actor, payload))
         self.hub.broadcast(block_id, {"type": "prediction", "prediction": None, "decided": payload})
         if accepted and command is not None:
-            await self.issue(ctx, command, actor=actor, prediction_id=pending.id)
+            await self.issue(ctx, command, actor=actor, prediction_id=pending.id, owner=owner)
 
     async def set_auto_accept(self, block_id: int, auto: AutoAccept, *, actor: str) -> None:
         ctx = await self.context(block_id)
@@ -463,7 +555,9 @@ async def open_runtime(app: Any) -> AsyncIterator[WizardRuntime]:
     event_log = _event_log(settings)
     runtime = WizardRuntime(session_factory=event_log.sessions if event_log else app.state.session_factory,
                             robot=robot, auto_accept=auto,
-                            inline_db=event_log is not None)  # tuned SQLite commits are cheap enough inline
+                            inline_db=event_log is not None,  # tuned SQLite commits are cheap enough inline
+                            heartbeat_timeout_s=settings.controller_heartbeat_timeout_s,
+                            robot_id=settings.robot_id)
     await runtime.start()
     app.state.wizard = runtime
     scene = _start_scene(settings, robot)

@@ -80,6 +80,12 @@ class PingMessage(_Message):
     t: float | None = None
 
 
+class HeartbeatMessage(_Message):
+    """The dead-man heartbeat of a socket that can move the robot; echoed back (runtime module doc)."""
+
+    type: Literal["heartbeat"]
+
+
 MESSAGE_TYPES: dict[str, type[BaseModel]] = {
     "command": CommandMessage,
     "trial": TrialMessage,
@@ -88,6 +94,7 @@ MESSAGE_TYPES: dict[str, type[BaseModel]] = {
     "decision": DecisionMessage,
     "auto_accept": AutoAcceptMessage,
     "ping": PingMessage,
+    "heartbeat": HeartbeatMessage,
 }
 
 

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from sqlalchemy import select
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, selectinload
 
 from study_app.audit import record_audit
@@ -18,7 +19,7 @@ from study_app.robot.commands import CommandDefaults
 from study_app.studies.models import Block, Participant, Study, Trial
 from study_app.wizard import trials as sm
 from study_app.wizard.eventlog import append_event
-from study_app.wizard.exceptions import TrialStateError, WizardError
+from study_app.wizard.exceptions import RobotBusy, TrialStateError, WizardError
 from study_app.wizard.models import Event
 
 
@@ -165,7 +166,10 @@ def _event(db: Session, block: Block, *, type: str, actor: str, payload: dict[st
     )
 
 
-def start_block(db: Session, *, block_id: int, actor: str, experimenter_id: int | None = None) -> list[Event]:
+def start_block(db: Session, *, block_id: int, actor: str, robot: str = "robot",
+                experimenter_id: int | None = None) -> list[Event]:
+    """Start a pending block on `robot` (Settings.robot_id), which it holds until it ends: refused
+    while another block, of any participant or study, runs on the same robot."""
     block = get_block(db, block_id=block_id)
     participant = block.participant
     # Locked (PostgreSQL) and read again: a deletion committed by another server meanwhile is seen,
@@ -179,7 +183,14 @@ def start_block(db: Session, *, block_id: int, actor: str, experimenter_id: int 
     others = [b for b in participant.blocks if b.status == "running" and b.id != block.id]
     if others:
         raise WizardError(f"Part {others[0].period} of {participant.code} is still running; complete it first.")
-    block.status, block.started_at = "running", utcnow()
+    check_robot_free(db, robot=robot)
+    block.status, block.started_at, block.robot = "running", utcnow(), robot
+    try:
+        with db.begin_nested():  # the unique index on running blocks' robots: a start that raced past the check
+            db.flush()
+    except IntegrityError:
+        check_robot_free(db, robot=robot)
+        raise RobotBusy(f"Another block started on robot {robot!r} at the same moment; try again.") from None
     if participant.status == "registered":
         participant.status = "in_progress"
     record_audit(db, actor=actor, experimenter_id=experimenter_id, action="block.start",
@@ -187,6 +198,25 @@ def start_block(db: Session, *, block_id: int, actor: str, experimenter_id: int 
     return [_event(db, block, type="block.started", actor=actor,
                    payload={"period": block.period, "condition": block.condition.code,
                             "task_order": list(block.task_order)})]
+
+
+def running_block_on(db: Session, *, robot: str) -> Block | None:
+    return db.scalar(select(Block).where(Block.robot == robot, Block.status == "running"))
+
+
+def check_robot_free(db: Session, *, robot: str) -> None:
+    """RobotBusy naming the block that holds `robot`, and where to end it, if one does."""
+    running = running_block_on(db, robot=robot)
+    if running is None:
+        return
+    participant = running.participant
+    study = _study(db, running)
+    since = running.started_at.strftime("%H:%M UTC") if running.started_at else "an unknown time"
+    raise RobotBusy(
+        f"Part {running.period} of {participant.code} in study {study.slug!r} has been running on robot "
+        f"{robot!r} since {since}: only one block can run on a robot. End it first from its console, "
+        f"/studies/{study.slug}/participants/{participant.code}/blocks/{running.period} "
+        "(End block, ending it early if its trials are not done).")
 
 
 def complete_block(
