@@ -86,3 +86,47 @@ class FreezingProxy:
                         sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
                 end.transport.abort()
         self.links.clear()
+
+
+class ThreadedFreezingProxy:
+    """The same proxy on its own event loop in a thread, for synchronous callers (Playwright's sync API):
+
+        with ThreadedFreezingProxy(server.port) as proxy:
+            page.goto(f"http://127.0.0.1:{proxy.port}/...")
+            proxy.freeze()
+    """
+
+    def __init__(self, target_port: int) -> None:
+        import threading
+
+        self._loop = asyncio.new_event_loop()
+        self._thread = threading.Thread(target=self._loop.run_forever, daemon=True)
+        self._proxy = FreezingProxy(target_port)
+        self.port = 0
+
+    def __enter__(self) -> ThreadedFreezingProxy:
+        self._thread.start()
+        asyncio.run_coroutine_threadsafe(self._proxy.__aenter__(), self._loop).result(5)
+        self.port = self._proxy.port
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        asyncio.run_coroutine_threadsafe(self._proxy.__aexit__(), self._loop).result(5)
+        self._loop.call_soon_threadsafe(self._loop.stop)
+        self._thread.join(5)
+        self._loop.close()
+
+    def _call(self, method: str) -> None:
+        async def call() -> None:
+            getattr(self._proxy, method)()
+
+        asyncio.run_coroutine_threadsafe(call(), self._loop).result(5)
+
+    def freeze(self) -> None:
+        self._call("freeze")
+
+    def close(self) -> None:
+        self._call("close")
+
+    def reset(self) -> None:
+        self._call("reset")

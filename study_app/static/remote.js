@@ -1,11 +1,19 @@
 // The participant's remote controller: hold a button to move, release to stop; a gamepad works too.
 // Commands go over the same socket protocol as the wizard console, and the server marks them `remote`.
+// The page sends the dead-man heartbeat (heartbeat.js): if its link freezes, the server stops the robot.
+import { Heartbeat } from "/static/heartbeat.js";
+
 const config = JSON.parse(document.getElementById("remote-config").textContent);
 const status = document.getElementById("remote-status");
 const state = { socket: null, held: null, retryMs: 500, gamepadDirection: null, sent: [] };
 window.remoteController = state;  // for the browser tests
 
 function say(text, kind = "ok") { status.textContent = text; status.dataset.state = kind; }
+
+const heartbeat = new Heartbeat((silent) => {
+  if (silent) say("No answer from the server: the robot stops on its own. Waiting for the link…", "error");
+  else say("Link back: press again to move.");
+});
 
 function waitForPairing() {
   setInterval(async () => {
@@ -23,8 +31,11 @@ function connect() {
   state.socket = socket;
   socket.addEventListener("open", () => { state.retryMs = 500; });
   socket.addEventListener("message", (e) => {
+    heartbeat.heard();
+    if (heartbeat.isEcho(e.data)) return;
     const msg = JSON.parse(e.data);
     if (msg.type === "hello") {
+      heartbeat.attach(socket, msg.heartbeat_ms);
       const snap = msg.snapshot;
       say(`Ready · ${snap.participant.code} · ${snap.block.condition.label} (${snap.block.status})`);
     } else if (msg.type === "snapshot") {
@@ -34,6 +45,7 @@ function connect() {
     }
   });
   socket.addEventListener("close", (e) => {
+    heartbeat.detach();
     say("Connection lost: reconnecting…", "error");
     if (e.code === 4403) { location.reload(); return; }
     setTimeout(connect, state.retryMs);

@@ -1,5 +1,6 @@
 // The wizard console: one WebSocket per block (protocol in docs/wizard.md), no framework.
 // Observers get the same page with every control disabled; the server refuses their messages anyway.
+import { Heartbeat } from "/static/heartbeat.js";
 import { drawTopView, TrailRecorder } from "/static/wizard-topview.js";
 
 const config = JSON.parse(document.getElementById("wz-config").textContent);
@@ -12,6 +13,11 @@ const state = {
   serverOffsetMs: 0, socket: null, retryMs: 500, events: [], connected: false,
 };
 const trail = new TrailRecorder(4000);
+// Only a console that can move the robot beats; the server stops its motions if the beat stops.
+const heartbeat = new Heartbeat((silent) => {
+  setLink(silent ? "silent" : "live");
+  if (!silent && state.robot) applyRobot(state.robot);  // what arrived once the link came back
+});
 // Exposed for the browser tests and for debugging from the devtools console.
 window.wizardConsole = state;
 
@@ -24,8 +30,12 @@ function connect() {
   state.socket = socket;
   setLink("connecting");
   socket.addEventListener("open", () => { state.retryMs = 500; });
-  socket.addEventListener("message", (e) => handle(JSON.parse(e.data)));
+  socket.addEventListener("message", (e) => {
+    heartbeat.heard();
+    if (!heartbeat.isEcho(e.data)) handle(JSON.parse(e.data));
+  });
   socket.addEventListener("close", (e) => {
+    heartbeat.detach();
     state.connected = false;
     setLink(e.code === 4403 ? "refused" : "offline");
     if (e.code === 4403 || e.code === 4404) return;
@@ -46,7 +56,12 @@ function send(message) {
 function setLink(kind) {
   const el = $("wz-link");
   el.dataset.state = kind;
-  el.textContent = { connecting: "connecting…", live: "live", offline: "offline: reconnecting", refused: "not allowed: log in again" }[kind];
+  el.textContent = {
+    connecting: "connecting…", live: "live", offline: "offline: reconnecting", refused: "not allowed: log in again",
+    silent: "no answer from the server",
+  }[kind];
+  // Without a live link the last robot state shown may be long over: say it is unknown.
+  if (kind !== "live") showRobotUnknown();
 }
 
 function handle(msg) {
@@ -54,6 +69,7 @@ function handle(msg) {
     case "hello":
       state.connected = true;
       setLink("live");
+      if (isWizard) heartbeat.attach(state.socket, msg.heartbeat_ms);
       state.commands = msg.commands;
       renderButtons();
       applySnapshot(msg.snapshot);
@@ -64,7 +80,7 @@ function handle(msg) {
     case "event": addEvent(msg.event); break;
     case "prediction": showPrediction(msg.prediction); break;
     case "auto_accept": applyAuto(msg.auto_accept); break;
-    case "presence": break;
+    case "presence": showPresence(msg.connections); break;
     case "error": toast(msg.message); break;
     default: break;
   }
@@ -74,6 +90,7 @@ function handle(msg) {
 
 function applySnapshot(snap) {
   state.snapshot = snap;
+  showPresence(snap.presence);
   state.serverOffsetMs = Date.parse(snap.server_now) - Date.now();
   const status = snap.block.status;
   const badge = $("wz-block-status");
@@ -198,6 +215,21 @@ function applyAuto(auto) {
 // ---------------------------------------------------------------- robot
 
 const DEG = 180 / Math.PI;
+
+function showRobotUnknown() {
+  document.querySelector('[data-robot="running_command"]').textContent = "unknown (no link)";
+  document.querySelector('[data-robot="connected"]').textContent = "unknown";
+  document.querySelectorAll("[data-command].running").forEach((b) => b.classList.remove("running"));
+}
+
+// Who can move the robot in this block, and whose link the server has lost (no heartbeat).
+function showPresence(connections) {
+  const el = $("wz-presence");
+  const controllers = (connections || []).filter((c) => c.role !== "observer");
+  el.hidden = controllers.length === 0;
+  el.textContent = "controllers: " + controllers.map((c) => c.actor + (c.link === "lost" ? " (link lost)" : "")).join(", ");
+  el.dataset.state = controllers.some((c) => c.link === "lost") ? "lost" : "live";
+}
 
 function applyRobot(s) {
   state.robot = s;

@@ -366,6 +366,8 @@ class WizardRuntime:
             else:
                 await self._transition(block_id, lambda db: service.complete_block(
                     db, block_id=block_id, actor=actor, force=message.force, experimenter_id=experimenter_id))
+                if any(owned.block_id == block_id for owned in self._owned.values()):
+                    await self.robot.stop()  # a block that ended leaves no motion of its own running
         elif isinstance(message, PredictionMessage):
             await self.receive_prediction(block_id, PredictionIn.model_validate(
                 message.model_dump(exclude={"type", "ref"})), actor=actor)
@@ -409,8 +411,10 @@ class WizardRuntime:
             if ctx.control_mode != "remote":
                 raise NotAllowed("This block is not a remote-controller block.")
         # A console's Stop always goes through, running block or not: stopping is never unsafe. A
-        # remote drives its own running block only: a stale phone of another block moves nothing.
-        if command.name is not CommandName.STOP or connection.role == "remote":
+        # remote drives its own running block only, and stops only that or its own motion: a stale
+        # phone of another block touches nothing.
+        owns_motion = any(owned.owner is connection for owned in self._owned.values())
+        if command.name is not CommandName.STOP or (connection.role == "remote" and not owns_motion):
             check_block_running(ctx.status)
         if message.prediction_id is not None:
             await self.decide(ctx.block_id, message.prediction_id, "override", actor=connection.actor,

@@ -86,14 +86,16 @@ def test_remote_page_drives_a_remote_block(browser: Any, server: LiveServer, art
         issued = db.scalars(select(Event).where(Event.block_id == block_id, Event.type == "command.issued")
                             .order_by(Event.seq)).all()
         assert [(e.payload["name"], e.payload["source"]) for e in issued] == [
-            ("stop", "remote"), ("move_closer", "remote"), ("stop", "remote"),  # first stop: refused press released
+            ("move_closer", "remote"), ("stop", "remote"),
             ("turn_left", "remote"), ("stop", "remote")]  # the gamepad
-        assert issued[1].payload["params"]["hold"] is True
+        assert issued[0].payload["params"]["hold"] is True
         results = {e.payload["command_id"]: e.payload for e in db.scalars(
             select(Event).where(Event.block_id == block_id, Event.type == "command.result"))}
-        assert results[issued[1].payload["command_id"]]["status"] == "preempted"  # released, not finished
+        assert results[issued[0].payload["command_id"]]["status"] == "preempted"  # released, not finished
         rejected = db.scalars(select(Event).where(Event.block_id == block_id, Event.type == "input.rejected")).all()
-        assert [e.payload["code"] for e in rejected] == ["BlockNotRunning"]
+        # Before the block started, the press and its release's stop were both refused: a remote
+        # drives (and stops) only while its own block runs; a stale phone touches no other block.
+        assert [e.payload["code"] for e in rejected] == ["BlockNotRunning", "BlockNotRunning"]
         assert rejected[0].actor.startswith("remote:")
     remote_context.close()
     wizard.context.close()

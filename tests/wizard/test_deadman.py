@@ -113,6 +113,12 @@ def test_heartbeats_keep_a_motion_going_and_another_blocks_controller_stops_noth
         await phone.close()
         await asyncio.sleep(1.2)  # past twice the window: heartbeats keep the move going
         state = server.app.state.wizard.robot.state()
+        # Ending the block ends its motion too: a finished block leaves the robot still.
+        await console.send(json.dumps({"type": "block", "action": "complete", "force": True}))
+        robot = server.app.state.wizard.robot
+        async with asyncio.timeout(3):
+            while robot.state().base_command is not None:
+                await asyncio.sleep(0.02)
         beating.cancel()
         await console.close()
         return {"state": state, "refusals": refusals}
