@@ -295,7 +295,7 @@ class CommandDefaults(_DegreesAccepted):
     turnback_angle_rad: float = Field(default=math.pi, gt=0)
     look_angle_rad: float = Field(default=math.radians(20), gt=0)
     linear_speed_mps: float = Field(default=0.3, gt=0)
-    angular_speed_radps: float = Field(default=0.8, gt=0)
+    angular_speed_radps: float = Field(default=math.radians(45), gt=0)  # 45°/s
     head_speed_radps: float = Field(default=1.0, gt=0)
     nod_amplitude_rad: float = Field(default=0.25, gt=0)
     shake_amplitude_rad: float = Field(default=0.35, gt=0)

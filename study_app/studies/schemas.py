@@ -2,10 +2,21 @@
 
 from __future__ import annotations
 
+import math
 import re
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from study_app.robot.commands import CommandDefaults
+
+# The robot vocabulary's defaults are the one source of these values; a design states them in
+# metres and degrees, and omitting one gives the vocabulary's own.
+_VOCABULARY = CommandDefaults()
+
+
+def _deg(radians: float) -> float:
+    return round(math.degrees(radians), 9)
 
 SLUG_RE = r"^[a-z0-9][a-z0-9-]{1,62}$"
 CODE_RE = r"^[a-z][a-z0-9_]{0,31}$"
@@ -41,11 +52,11 @@ class AnalysisPlan(_Strict):
 
 
 class RobotDefaults(_Strict):
-    distance_m: float = Field(default=0.5, gt=0, le=3)
-    turn_deg: float = Field(default=45.0, gt=0, le=360)
-    head_deg: float = Field(default=20.0, gt=0, le=60)
-    linear_speed_mps: float = Field(default=0.3, gt=0, le=1.5)
-    angular_speed_dps: float = Field(default=45.0, gt=0, le=180)
+    distance_m: float = Field(default=_VOCABULARY.move_distance_m, gt=0, le=3)
+    turn_deg: float = Field(default=_deg(_VOCABULARY.turn_angle_rad), gt=0, le=360)
+    head_deg: float = Field(default=_deg(_VOCABULARY.look_angle_rad), gt=0, le=60)
+    linear_speed_mps: float = Field(default=_VOCABULARY.linear_speed_mps, gt=0, le=1.5)
+    angular_speed_dps: float = Field(default=_deg(_VOCABULARY.angular_speed_radps), gt=0, le=180)
 
 
 class StudyDesign(_Strict):

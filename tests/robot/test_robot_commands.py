@@ -66,8 +66,8 @@ def test_every_command_has_a_spec_and_distinct_shortcut() -> None:
         ("move_closer", {"distance_m": 0.5, "linear_speed_mps": 0.3}),
         ("come", {"distance_m": 1.0, "linear_speed_mps": 0.3}),
         ("back", {"distance_m": 0.5, "linear_speed_mps": 0.3}),
-        ("turn_right", {"angle_rad": math.pi / 4, "angular_speed_radps": 0.8}),
-        ("turnback", {"angle_rad": math.pi, "angular_speed_radps": 0.8}),
+        ("turn_right", {"angle_rad": math.pi / 4, "angular_speed_radps": math.pi / 4}),  # 45°/s
+        ("turnback", {"angle_rad": math.pi, "angular_speed_radps": math.pi / 4}),
         ("look_up", {"angle_rad": math.radians(20), "angular_speed_radps": 1.0}),
         ("attention", {"angle_rad": None, "angular_speed_radps": 1.0}),
         ("slowdown", {"factor": 0.5}),
@@ -184,3 +184,16 @@ def test_kinds_and_head_behaviours() -> None:
     assert head_waypoints(make_command("attention"), 0.7, -0.2) == [(0.0, 0.0, 0.0)]
     with pytest.raises(ValueError, match="move_closer is not a head command"):
         head_waypoints(make_command("move_closer"), 0.0, 0.0)
+
+
+def test_a_design_without_robot_values_gets_the_vocabularys_defaults() -> None:
+    """One source of truth: the paper preset (which names no speeds) runs the vocabulary's defaults."""
+    from study_app.studies import service as studies
+    from study_app.wizard.service import command_defaults
+
+    design = studies.load_preset("paper").model_dump(mode="json")
+    defaults = command_defaults(design)
+    vocabulary = CommandDefaults()
+    for field in ("move_distance_m", "turn_angle_rad", "look_angle_rad", "linear_speed_mps", "angular_speed_radps"):
+        assert getattr(defaults, field) == pytest.approx(getattr(vocabulary, field), abs=1e-12), field
+    assert defaults.angular_speed_radps == pytest.approx(math.pi / 4)  # 45°/s, as docs/robot.md says
