@@ -77,7 +77,7 @@ def test_a_frozen_console_link_stops_the_robot(browser: Any, server: LiveServer)
         page.wait_for_url(f"{base}/studies")
         page.goto(f"{base}{console_path}")
         page.wait_for_selector('#wz-link[data-state="live"]')
-        # A 3 m move (12 s at 0.25 m/s), sent on the console's own socket: the button's 0.5 m could end
+        # A 3 m move (10 s at 0.3 m/s), sent on the console's own socket: the button's 0.5 m could end
         # by itself on a slow machine before the freeze is noticed.
         page.evaluate("""() => window.wizardConsole.socket.send(JSON.stringify(
             {type: "command", name: "move_closer", params: {distance_m: 3}}))""")

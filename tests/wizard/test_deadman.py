@@ -26,7 +26,7 @@ from study_app.studies import service as studies
 from study_app.wizard import service as wizard_service
 from study_app.wizard.models import Event
 
-# A 2 m move at the preset's 0.25 m/s takes 8 s; a hold-to-move runs until stopped.
+# A 2 m move at the preset's 0.3 m/s takes 6.7 s; a hold-to-move runs until stopped.
 LONG_BEFORE_THE_END_S = 3.0
 
 
