@@ -13,7 +13,7 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import create_engine, text
 from sqlalchemy.orm import Session
-from support import PASSWORD, LiveServer, login, make_user  # noqa: F401
+from support import PASSWORD, LiveServer, live_server_on, login, make_user  # noqa: F401
 
 from study_app.config import Settings
 from study_app.db import make_engine, make_session_factory
@@ -89,14 +89,7 @@ def logged_in(client: TestClient, db: Session) -> tuple[TestClient, str]:
 
 @pytest.fixture
 def live_server(tmp_path: Path) -> Iterator[LiveServer]:
-    from study_app.migrate import upgrade
-
-    url = f"sqlite:///{tmp_path / 'live.sqlite3'}"
-    upgrade(url)
-    settings = Settings(
-        data_dir=tmp_path / "data", database_url=url, secret_key="live-secret", enable_viser=False
-    )
-    with LiveServer(settings) as server:
+    with live_server_on(tmp_path) as server:
         yield server
 
 

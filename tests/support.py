@@ -7,7 +7,10 @@ import re
 import socket
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 from fastapi.testclient import TestClient
 from sqlalchemy.orm import Session
@@ -86,3 +89,16 @@ class LiveServer:
     def __exit__(self, *exc: object) -> None:
         self.server.should_exit = True
         self.thread.join(timeout=10)
+
+
+@contextmanager
+def live_server_on(tmp_path: Path, **settings: Any) -> Iterator[LiveServer]:
+    """A LiveServer over a new, migrated SQLite file in `tmp_path`; `settings` go over the tests' own."""
+    from study_app.migrate import upgrade
+
+    url = f"sqlite:///{tmp_path / 'live.sqlite3'}"
+    upgrade(url)
+    base: dict[str, Any] = {"data_dir": tmp_path / "data", "database_url": url, "secret_key": "live-secret",
+                            "enable_viser": False}
+    with LiveServer(Settings(**{**base, **settings})) as live:
+        yield live

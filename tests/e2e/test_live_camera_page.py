@@ -10,9 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from support import LiveServer
-
-from study_app.config import Settings
+from support import LiveServer, live_server_on
 
 from .test_wizard_console import browser_login, setup_study_block
 
@@ -36,13 +34,7 @@ def browser() -> Iterator[Any]:
 
 @pytest.fixture
 def server(tmp_path: Path) -> Iterator[LiveServer]:
-    from study_app.migrate import upgrade
-
-    url = f"sqlite:///{tmp_path / 'live.sqlite3'}"
-    upgrade(url)
-    settings = Settings(data_dir=tmp_path / "data", database_url=url, secret_key="live-secret",
-                        enable_viser=False, camera_fps=10)
-    with LiveServer(settings) as live:
+    with live_server_on(tmp_path, camera_fps=10) as live:
         yield live
 
 

@@ -9,9 +9,8 @@ from typing import Any
 
 import pytest
 from sqlalchemy import select
-from support import LiveServer
+from support import LiveServer, live_server_on
 
-from study_app.config import Settings
 from study_app.wizard.models import Event
 
 from .test_wizard_console import browser_login, setup_study_block
@@ -19,14 +18,8 @@ from .test_wizard_console import browser_login, setup_study_block
 
 @pytest.fixture
 def server(tmp_path: Path) -> Iterator[LiveServer]:
-    from study_app.migrate import upgrade
-
-    url = f"sqlite:///{tmp_path / 'live.sqlite3'}"
-    upgrade(url)
     # A slower simulation than the wizard test: a 0.4 s hold must end before the motion does.
-    settings = Settings(data_dir=tmp_path / "data", database_url=url, secret_key="live-secret",
-                        enable_viser=False, robot_time_scale=4.0)
-    with LiveServer(settings) as live:
+    with live_server_on(tmp_path, robot_time_scale=4.0) as live:
         yield live
 
 

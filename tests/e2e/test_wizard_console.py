@@ -9,9 +9,8 @@ from typing import Any
 
 import pytest
 from sqlalchemy import select
-from support import PASSWORD, LiveServer, make_user
+from support import PASSWORD, LiveServer, live_server_on, make_user
 
-from study_app.config import Settings
 from study_app.studies import service as studies
 from study_app.studies.models import Block
 from study_app.wizard.models import Event
@@ -22,13 +21,7 @@ SHORTCUTS = {"move_closer": "w", "move_away": "s", "turn_left": "a", "turn_right
 
 @pytest.fixture
 def server(tmp_path: Path) -> Iterator[LiveServer]:
-    from study_app.migrate import upgrade
-
-    url = f"sqlite:///{tmp_path / 'live.sqlite3'}"
-    upgrade(url)
-    settings = Settings(data_dir=tmp_path / "data", database_url=url, secret_key="live-secret",
-                        enable_viser=False, robot_time_scale=10.0)
-    with LiveServer(settings) as live:
+    with live_server_on(tmp_path, robot_time_scale=10.0) as live:
         yield live
 
 

@@ -11,9 +11,8 @@ from typing import Any
 
 import pytest
 from sqlalchemy import select
-from support import LiveServer
+from support import LiveServer, live_server_on
 
-from study_app.config import Settings
 from study_app.wizard.models import Event
 
 from .test_wizard_console import browser_login, setup_study_block
@@ -29,14 +28,8 @@ RECORDED = [
 
 @pytest.fixture
 def server(tmp_path: Path) -> Iterator[LiveServer]:
-    from study_app.migrate import upgrade
-
-    url = f"sqlite:///{tmp_path / 'live.sqlite3'}"
-    upgrade(url)
     # Real time: the motion must still be running when the socket closes.
-    settings = Settings(data_dir=tmp_path / "data", database_url=url, secret_key="live-secret",
-                        enable_viser=False, robot_time_scale=1.0)
-    with LiveServer(settings) as live:
+    with live_server_on(tmp_path, robot_time_scale=1.0) as live:
         yield live
 
 

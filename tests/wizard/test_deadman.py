@@ -17,10 +17,9 @@ from pathlib import Path
 import pytest
 from deadman_drill import FAILURES, HEARTBEAT, drill, http_login
 from sqlalchemy import select
-from support import PASSWORD, LiveServer, make_user
+from support import PASSWORD, LiveServer, live_server_on, make_user
 from websockets.asyncio.client import connect
 
-from study_app.config import Settings
 from study_app.questionnaire import pairing
 from study_app.studies import service as studies
 from study_app.wizard import service as wizard_service
@@ -32,13 +31,7 @@ LONG_BEFORE_THE_END_S = 3.0
 
 @pytest.fixture
 def server(tmp_path: Path) -> Iterator[LiveServer]:
-    from study_app.migrate import upgrade
-
-    url = f"sqlite:///{tmp_path / 'live.sqlite3'}"
-    upgrade(url)
-    settings = Settings(data_dir=tmp_path / "data", database_url=url, secret_key="live-secret",
-                        enable_viser=False, robot_time_scale=1.0)
-    with LiveServer(settings) as live:
+    with live_server_on(tmp_path, robot_time_scale=1.0) as live:
         yield live
 
 
