@@ -3,7 +3,8 @@
 Protocol: https://github.com/RobotWebTools/rosbridge_suite/blob/ros2/ROSBRIDGE_PROTOCOL.md
 (`advertise`, `publish`, `subscribe`, `unadvertise`), one JSON object per WebSocket text frame.
 
-Safety rules, which the tests in tests/robot/test_rosbridge.py check message by message:
+Safety rules, which tests/robot/test_rosbridge_robot.py and test_rosbridge_reconnect.py check message
+by message:
 - A base motion is streamed as `geometry_msgs/Twist` (or `TwistStamped`, which ROS 2 Jazzy's
   diff_drive_controller wants) at `publish_rate_hz` for the motion's duration (distance / speed,
   open loop), then ended with one zero message. Velocity controllers time out without a stream, so a
@@ -11,7 +12,11 @@ Safety rules, which the tests in tests/robot/test_rosbridge.py check message by 
 - `stop()` cancels the stream and publishes zero at once; repeating it publishes zero again.
 - A command older than `max_command_age_s` on arrival is dropped (the shared stale gate).
 - If the rosbridge connection drops, the running commands fail, the adapter reconnects with
-  exponential backoff, and the first thing it publishes after re-advertising is a zero.
+  exponential backoff, and the first thing it publishes after re-advertising is a zero. That zero
+  is then repeated at `publish_rate_hz` for `reconnect_zero_s`: in ROS a new publisher's first
+  messages are lost until each subscriber has matched it (ROS 1: connected to it; ROS 2: discovered
+  it), so one zero sent at once may never reach the robot. A motion command started in that window
+  ends it first, so no zero is ever sent between the motion's messages.
 - `on_client_lost()` (the wizard's socket closed) is a stop.
 """
 
@@ -31,7 +36,7 @@ from websockets.exceptions import ConnectionClosed, WebSocketException
 
 from study_app.robot.base import HEAD_KINDS, CommandStatus
 from study_app.robot.commands import CommandKind
-from study_app.robot.streaming import LinkDown, StreamingRobotAdapter
+from study_app.robot.streaming import TICK_TOLERANCE_S, LinkDown, StreamingRobotAdapter, _Motion
 
 log = logging.getLogger(__name__)
 
@@ -73,6 +78,9 @@ class RosbridgeConfig:
     odom_type: str = "nav_msgs/Odometry"
     reconnect_initial_s: float = 0.25
     reconnect_max_s: float = 5.0
+    # After a reconnect, the zero owed to the robot is repeated at publish_rate_hz for this long, so
+    # that it reaches a subscriber that matches the re-advertised publisher late. 0: one zero only.
+    reconnect_zero_s: float = 1.0
     connect_timeout_s: float = 3.0
     # WebSocket ping interval and timeout: a silently dead link is noticed within about twice this.
     keepalive_s: float = 2.0
@@ -97,6 +105,8 @@ class RosbridgeConfig:
         ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if not self.reconnect_zero_s >= 0:
+            raise ValueError(f"reconnect_zero_s must be zero or positive, got {self.reconnect_zero_s}")
         if len(self.head_joint_names) != 2:
             raise ValueError(f"head_joint_names must be (pan joint, tilt joint), got {self.head_joint_names}")
 
@@ -181,6 +191,9 @@ class RosbridgeRobot(StreamingRobotAdapter):
         self._connected = asyncio.Event()
         self._closing = False
         self._connection_task: asyncio.Task[None] | None = None
+        # The zero repeated after a reconnect (see reconnect_zero_s), and the event that ends it early.
+        self._zero_task: asyncio.Task[None] | None = None
+        self._zero_done = asyncio.Event()
         self.connection_count = 0  # successful connections so far (tests and diagnostics)
 
     # ------------------------------------------------------------ lifecycle
@@ -189,6 +202,11 @@ class RosbridgeRobot(StreamingRobotAdapter):
     def connected(self) -> bool:
         """Connected and advertised: commands can be published."""
         return self._ws is not None and self._connected.is_set()
+
+    @property
+    def zero_window_active(self) -> bool:
+        """The zero owed after a reconnect is still being repeated (tests and diagnostics)."""
+        return self._zero_task is not None and not self._zero_task.done()
 
     @property
     def has_odometry(self) -> bool:
@@ -211,6 +229,7 @@ class RosbridgeRobot(StreamingRobotAdapter):
     async def close(self) -> None:
         await self.stop()
         self._closing = True
+        await self._end_zero_window(cancel=True)
         if self._ws is not None:
             with contextlib.suppress(RosbridgeDisconnected):
                 await self._send({"op": "unadvertise", "topic": self.config.cmd_vel_topic})
@@ -288,9 +307,16 @@ class RosbridgeRobot(StreamingRobotAdapter):
                 }
             )
         if self._zero_pending:
-            # The link dropped earlier: whatever the robot last heard, it now hears zero.
+            # The link dropped earlier: whatever the robot last heard, it now hears zero. The robot's
+            # subscriber may not have matched the publisher just advertised yet, and would lose a
+            # lone zero: repeat it for a while (a motion command ends the repeats, see _stream).
             await self._publish_twist(0.0, 0.0)
             self._zero_pending = False
+            if cfg.reconnect_zero_s > 0:
+                self._zero_done = asyncio.Event()
+                self._zero_task = asyncio.get_running_loop().create_task(
+                    self._repeat_zero(self._zero_done), name="rosbridge-reconnect-zero"
+                )
         self.connection_count += 1
         self._connected.set()
         log.info("rosbridge: connected to %s", cfg.url)
@@ -300,6 +326,7 @@ class RosbridgeRobot(StreamingRobotAdapter):
         self._ws = None
         self._connected.clear()
         self._zero_pending = True
+        await self._end_zero_window(cancel=True)
         detail = "rosbridge connection lost"
         await self._cancel_motion(CommandStatus.FAILED, detail, remember=True)
         await self._cancel_head(CommandStatus.FAILED, detail)
@@ -338,6 +365,51 @@ class RosbridgeRobot(StreamingRobotAdapter):
             log.warning("rosbridge: ignoring an odometry message without pose/twist: %s", exc)
             return
         self._notify()
+
+    # ------------------------------------------------------------ the zero after a reconnect
+
+    async def _repeat_zero(self, done: asyncio.Event) -> None:
+        """Publish zero on the publish-rate grid for reconnect_zero_s after the first one (already
+        sent), until `done` is set. A motion taking over sets `done` and waits for this to return
+        (see _end_zero_window), so every zero is sent before the motion's first message."""
+        loop = asyncio.get_running_loop()
+        period = 1.0 / self.config.publish_rate_hz
+        started = loop.time()
+        end = started + self.config.reconnect_zero_s
+        next_publish = started + period
+        try:
+            while next_publish <= end + TICK_TOLERANCE_S:
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(done.wait(), max(0.0, next_publish - loop.time()))
+                if done.is_set():
+                    return
+                await self._publish_twist(0.0, 0.0)
+                # As the motion stream does: after a stall, skip the missed ticks rather than burst.
+                missed = max(0, math.floor((loop.time() - next_publish) / period))
+                next_publish += period * (missed + 1)
+        except LinkDown:
+            self._zero_pending = True  # the next connection owes the zero again
+
+    async def _end_zero_window(self, *, cancel: bool) -> None:
+        """Stop repeating the reconnect zero. A motion taking over waits for a send in progress to
+        finish (cancelling a WebSocket send midway is unsafe); a lost link or close() cancels."""
+        task = self._zero_task
+        if task is None:
+            return
+        self._zero_task = None
+        self._zero_done.set()
+        if cancel:
+            task.cancel()
+        # asyncio.wait, not `await task`: a cancellation of the caller (a stop cancelling the motion
+        # that is waiting here) must reach the caller, not be taken for the zero task's own.
+        await asyncio.wait({task})
+        if not task.cancelled() and (exc := task.exception()) is not None:
+            log.error("rosbridge: the reconnect zero failed: %r", exc)
+
+    async def _stream(self, motion: _Motion) -> None:
+        # Before the motion's first message: no zero may follow it from the reconnect window.
+        await self._end_zero_window(cancel=False)
+        await super()._stream(motion)
 
     # ------------------------------------------------------------ sending
 

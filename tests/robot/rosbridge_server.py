@@ -1,8 +1,19 @@
 """A small rosbridge-protocol server for tests: it records every JSON op it receives.
 
-It speaks the part of rosbridge v2 a client needs (advertise, publish, subscribe, unadvertise)
-without ROS: publishes are recorded, not forwarded, and `publish()` lets a test play a ROS node
-sending on a topic the client subscribed to. Reuse it from any test:
+It speaks the part of rosbridge v2 a client needs (advertise, publish, subscribe, unadvertise,
+call_service) without ROS: publishes are recorded, not forwarded, and `publish()` lets a test play a
+ROS node sending on a topic the client subscribed to. Two things of a real ROS graph it can play:
+
+- `match_delay_s`: the robot's subscriber matches a newly advertised publisher only that long after
+  the advertise (as in ROS, where a new publisher's first messages are lost until each subscriber
+  has connected to it); publishes before then are recorded with `delivered=False`.
+- `rosapi=RosapiGraph(...)`: rosapi's /rosapi/topics, /rosapi/publishers, /rosapi/subscribers and
+  /rosapi/nodes services answer about that graph, in rosapi's shapes, with rosbridge's own node
+  (`/rosbridge_websocket`) added as the publisher of what a client advertises and the subscriber of
+  what it subscribes to, as on a real robot. Without it, a call_service fails as on a rosbridge
+  whose rosapi is not running (a `status` error, then a `service_response` with `result: false`).
+
+Reuse it from any test:
 
     async with FakeRosbridgeServer() as server:
         robot = RosbridgeRobot(url=server.url)
@@ -22,7 +33,7 @@ import contextlib
 import json
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from websockets.asyncio.server import Server, ServerConnection, serve
@@ -34,6 +45,8 @@ class Received:
     t: float  # time.monotonic() when the frame arrived
     connection: int  # 1 for the first client connection, 2 after a reconnect, ...
     message: dict[str, Any]
+    # A publish: whether the robot's subscriber had matched the publisher (see match_delay_s).
+    delivered: bool = True
 
     @property
     def op(self) -> str | None:
@@ -44,11 +57,43 @@ class Received:
         return self.message.get("topic")
 
 
+@dataclass
+class RosapiGraph:
+    """The robot's side of a ROS graph, as rosapi reports it: topic types and the names of the nodes
+    publishing and subscribing to each topic. Spell the types as the ROS version does
+    (ROS 1 `geometry_msgs/Twist`, ROS 2 `geometry_msgs/msg/Twist`)."""
+
+    topics: dict[str, str] = field(default_factory=dict)
+    publishers: dict[str, list[str]] = field(default_factory=dict)
+    subscribers: dict[str, list[str]] = field(default_factory=dict)
+    bridge_node: str = "/rosbridge_websocket"  # the node name of rosbridge's launch files
+    # The rosapi services that answer; leave one out to play an older or partial rosapi.
+    services: tuple[str, ...] = (
+        "/rosapi/topics",
+        "/rosapi/publishers",
+        "/rosapi/subscribers",
+        "/rosapi/nodes",
+    )
+
+
 class FakeRosbridgeServer:
-    def __init__(self, host: str = "127.0.0.1", port: int = 0, *, echo: bool = False) -> None:
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        *,
+        echo: bool = False,
+        match_delay_s: float = 0.0,
+        rosapi: RosapiGraph | None = None,
+    ) -> None:
         self.host = host
         self.port = port
         self.echo = echo
+        self.match_delay_s = match_delay_s
+        self.rosapi = rosapi
+        # (connection, topic) -> (when it was advertised, its type), while advertised.
+        self.advertised: dict[tuple[int, str], tuple[float, str]] = {}
+        self.subscribed_types: dict[str, str] = {}  # topic -> the type a client subscribed with
         self.received: list[Received] = []
         self.invalid_frames: list[str | bytes] = []
         self.subscriptions: dict[str, set[ServerConnection]] = {}
@@ -79,6 +124,7 @@ class FakeRosbridgeServer:
             self._server = None
         self._clients.clear()
         self.subscriptions.clear()
+        self.advertised.clear()
 
     async def __aenter__(self) -> FakeRosbridgeServer:
         return await self.start()
@@ -125,6 +171,10 @@ class FakeRosbridgeServer:
         """The `msg` payloads of the matching ops, in arrival order."""
         return [r.message.get("msg", {}) for r in self.ops(op, topic)]
 
+    def delivered(self, topic: str, *, connection: int | None = None) -> list[Received]:
+        """The publishes on `topic` that reached the robot's subscriber (see match_delay_s)."""
+        return [r for r in self.ops("publish", topic, connection=connection) if r.delivered]
+
     async def wait_for(self, predicate: Callable[[], bool], timeout: float = 2.0) -> None:
         """Wait until `predicate()` holds, re-checking whenever a frame arrives or a client comes or goes."""
         assert self._changed is not None, "start() the server first"
@@ -151,13 +201,28 @@ class FakeRosbridgeServer:
                     self.invalid_frames.append(frame)
                     await ws.send(json.dumps({"op": "status", "level": "error", "msg": "not JSON"}))
                     continue
-                self.received.append(Received(time.monotonic(), connection, message))
+                now = time.monotonic()
+                op, topic = message.get("op"), str(message.get("topic", ""))
+                delivered = True
+                if op == "advertise":
+                    self.advertised[(connection, topic)] = (now, str(message.get("type", "")))
+                elif op == "unadvertise":
+                    self.advertised.pop((connection, topic), None)
+                elif op == "publish":
+                    # rosbridge advertises a topic published without an advertise; the robot's
+                    # subscriber hears the publisher only match_delay_s after it appeared.
+                    since, _ = self.advertised.setdefault((connection, topic), (now, ""))
+                    delivered = now - since >= self.match_delay_s
+                self.received.append(Received(now, connection, message, delivered))
                 if self.echo:
                     print(connection, json.dumps(message), flush=True)
-                if message.get("op") == "subscribe":
-                    self.subscriptions.setdefault(message.get("topic", ""), set()).add(ws)
-                elif message.get("op") == "unsubscribe":
-                    self.subscriptions.get(message.get("topic", ""), set()).discard(ws)
+                if op == "subscribe":
+                    self.subscriptions.setdefault(topic, set()).add(ws)
+                    self.subscribed_types.setdefault(topic, str(message.get("type", "")))
+                elif op == "unsubscribe":
+                    self.subscriptions.get(topic, set()).discard(ws)
+                elif op == "call_service":
+                    await self._call_service(ws, message)
                 await self._signal()
         except ConnectionClosed:
             pass
@@ -165,7 +230,61 @@ class FakeRosbridgeServer:
             self._clients.discard(ws)
             for subscribers in self.subscriptions.values():
                 subscribers.discard(ws)
+            # rosbridge drops a client's publishers when it leaves.
+            for key in [k for k in self.advertised if k[0] == connection]:
+                del self.advertised[key]
             await self._signal()
+
+    # ---------------------------------------------------------------- rosapi
+
+    def _graph(self) -> tuple[dict[str, str], dict[str, list[str]], dict[str, list[str]]]:
+        """The graph rosapi would see now: the robot's side plus rosbridge's own endpoints."""
+        assert self.rosapi is not None
+        graph = self.rosapi
+        types = dict(graph.topics)
+        publishers = {t: list(nodes) for t, nodes in graph.publishers.items()}
+        subscribers = {t: list(nodes) for t, nodes in graph.subscribers.items()}
+        for (_, topic), (_, ros_type) in self.advertised.items():
+            types.setdefault(topic, ros_type)
+            if graph.bridge_node not in publishers.setdefault(topic, []):
+                publishers[topic].append(graph.bridge_node)
+        for topic, clients in self.subscriptions.items():
+            if clients and graph.bridge_node not in subscribers.setdefault(topic, []):
+                subscribers[topic].append(graph.bridge_node)
+                types.setdefault(topic, self.subscribed_types.get(topic, ""))
+        return types, publishers, subscribers
+
+    async def _call_service(self, ws: ServerConnection, request: dict[str, Any]) -> None:
+        service, args = request.get("service"), request.get("args") or {}
+        values: dict[str, Any] | None = None
+        if self.rosapi is not None and service in self.rosapi.services:
+            types, publishers, subscribers = self._graph()
+            if service == "/rosapi/topics":
+                values = {"topics": list(types), "types": list(types.values())}
+            elif service == "/rosapi/publishers":
+                values = {"publishers": publishers.get(args.get("topic", ""), [])}
+            elif service == "/rosapi/subscribers":
+                values = {"subscribers": subscribers.get(args.get("topic", ""), [])}
+            elif service == "/rosapi/nodes":
+                nodes = {n for ns in (*publishers.values(), *subscribers.values()) for n in ns}
+                values = {"nodes": sorted(nodes | {self.rosapi.bridge_node, "/rosapi"})}
+        answer: dict[str, Any] = {"op": "service_response", "service": service}
+        if "id" in request:
+            answer["id"] = request["id"]
+        if values is None:  # what rosbridge says of a service nobody provides
+            error = f"Service {service} does not exist"
+            status = {
+                "op": "status",
+                "level": "error",
+                "msg": f"call_service InvalidServiceException: {error}",
+            }
+            if "id" in request:
+                status["id"] = request["id"]
+            await ws.send(json.dumps(status))
+            answer.update(values=error, result=False)
+        else:
+            answer.update(values=values, result=True)
+        await ws.send(json.dumps(answer))
 
 
 async def _serve_forever(host: str, port: int) -> None:

@@ -189,12 +189,14 @@ async def test_stop_sends_zero_at_once_and_ends_the_stream(server: FakeRosbridge
 
 async def test_losing_the_wizard_client_sends_zero(server: FakeRosbridgeServer) -> None:
     robot = await connected_robot(server)
-    task = asyncio.create_task(robot.execute(make_command("turn_left", hold=True)))
+    turn = make_command("turn_left", hold=True)  # at the vocabulary's default turn speed
+    task = asyncio.create_task(robot.execute(turn))
     await server.wait_for(lambda: len(cmd_vel(server)) >= 2)
     await robot.on_client_lost()
     assert (await asyncio.wait_for(task, 0.2)).status is CommandStatus.PREEMPTED
     await zero_arrived(server)
-    assert cmd_vel(server)[0] == twist(z=0.8)
+    assert turn.params.angular_speed_radps is not None
+    assert cmd_vel(server)[0] == twist(z=turn.params.angular_speed_radps)
     await robot.close()
 
 
