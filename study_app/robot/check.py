@@ -1,12 +1,15 @@
 """`study-app robot check`: connect with the configured robot adapter, list the topics it sees and
 say what is missing, so that a lab can set the robot up before the first participant comes.
 
-- ros2: the app's node joins the graph (same settings as the server), waits for discovery, lists
-  every topic with its types and publisher/subscriber counts, and checks that something subscribes
-  to the velocity topic (required) and to the head topic, and that something publishes odometry
-  and joint states (optional: without them the console shows a dead-reckoned pose).
+- ros2: a read-only node of its own (`<node_name>_check`, no endpoints: it publishes nothing, so it
+  can run beside a running server) joins the graph with the server's settings, waits until discovery
+  has settled, lists every topic with its types and publisher/subscriber counts, and checks that
+  something subscribes to the velocity topic (required) and to the head topic, and that something
+  publishes odometry and joint states (optional: without them the console shows a dead-reckoned
+  pose), each with a message type and QoS that match the app's.
 - rosbridge: connects to the WebSocket and asks rosapi (started by rosbridge's launch file) for
-  the topics, the velocity topic's subscribers and the odometry publishers.
+  the topics and for the nodes subscribing to the velocity and head topics and publishing
+  odometry, leaving out rosbridge's own nodes (whose endpoints are the app's, not the robot's).
 - simulated, log_only: nothing to connect to.
 
 The exit status is 0 when every required item is there, 1 when one is missing, 2 when the check
@@ -33,6 +36,7 @@ class Verdict(StrEnum):
     MISSING = "missing"  # a required item: the robot will not move without it
     WARNING = "warning"  # optional: the app copes, with less
     WRONG_TYPE = "wrong type"
+    INCOMPATIBLE = "incompatible"  # ROS 2: the type fits, the QoS does not (DDS connects nothing)
 
 
 @dataclass(frozen=True)
@@ -43,7 +47,7 @@ class Finding:
 
     @property
     def blocking(self) -> bool:
-        return self.verdict in (Verdict.MISSING, Verdict.WRONG_TYPE)
+        return self.verdict in (Verdict.MISSING, Verdict.WRONG_TYPE, Verdict.INCOMPATIBLE)
 
 
 @dataclass(frozen=True)
@@ -126,47 +130,118 @@ def _judge(
 # ---------------------------------------------------------------------------------------------- ROS 2
 
 
-async def check_ros2(options: dict[str, Any], *, discovery_s: float) -> CheckReport:
-    from study_app.robot.ros2 import Ros2Robot  # ImportError naming the extra when rclpy is missing
+# How long the graph must stay unchanged before the check trusts what it has found, and the longest
+# it waits while nothing subscribes to the velocity topic yet: when a new participant's first
+# discovery exchange goes unanswered (2 of 12 runs here), the robot is found only at its next
+# participant announcement, which Fast DDS sends every 3 s (found after 3.1 s and 2.7 s then).
+ROS2_SETTLE_S = 0.75
+ROS2_DISCOVERY_DEADLINE_S = 5.0
+_ROS2_POLL_S = 0.1
 
-    robot = Ros2Robot(**options, connect_timeout_s=max(discovery_s, 0.1))
-    config = robot.config
-    target = f"domain {config.resolved_domain_id()}, node {config.namespace or ''}/{config.node_name}"
-    report = CheckReport("ros2", target)
-    await robot.start()  # waits up to discovery_s for the velocity subscriber
+
+async def _wait_for_discovery(graph: Any, velocity_topic: str, *, min_s: float) -> float:
+    """Wait until the graph has stopped changing for ROS2_SETTLE_S, at least `min_s` has passed and
+    something subscribes to the velocity topic; or until the deadline (the larger of `min_s` and
+    ROS2_DISCOVERY_DEADLINE_S). Returns the seconds waited."""
+    loop = asyncio.get_running_loop()
+    started = loop.time()
+    deadline = max(min_s, ROS2_DISCOVERY_DEADLINE_S)
+    last, changed_at = graph.snapshot(), started
+    while True:
+        await asyncio.sleep(_ROS2_POLL_S)
+        now = loop.time()
+        snapshot = graph.snapshot()
+        if snapshot != last:
+            last, changed_at = snapshot, now
+        waited = now - started
+        settled = waited >= min_s and now - changed_at >= ROS2_SETTLE_S
+        if waited >= deadline or (settled and graph.subscriptions(velocity_topic)):
+            return waited
+
+
+def _judge_ros2_qos(
+    finding: Finding, endpoints: list[Any], expected_type: str, own_qos: Any, *, we_publish: bool
+) -> Finding:
+    """A type-wise OK finding, checked for QoS too: DDS connects nothing to an endpoint whose QoS
+    is incompatible with the app's (a TRANSIENT_LOCAL velocity subscriber and the app's VOLATILE
+    publisher, say), so that endpoint counts for nothing. Blocking when no endpoint matches."""
+    from study_app.robot.ros2 import explain_unmatched, qos_mismatches
+
+    if finding.verdict is not Verdict.OK:
+        return finding
+    typed = [e for e in endpoints if e.topic_type == expected_type]
+    matching = [
+        e
+        for e in typed
+        if not (
+            qos_mismatches(own_qos, e.qos_profile) if we_publish else qos_mismatches(e.qos_profile, own_qos)
+        )
+    ]
+    unmatched = explain_unmatched(typed, expected_type, own_qos, we_publish=we_publish)
+    if not unmatched:
+        return finding
+    if not matching:
+        return Finding(Verdict.INCOMPATIBLE, finding.topic, "; ".join(unmatched))
+    return Finding(finding.verdict, finding.topic, f"{finding.text}; but {'; '.join(unmatched)}")
+
+
+async def check_ros2(options: dict[str, Any], *, discovery_s: float) -> CheckReport:
+    """Read the graph with a node of its own (`<node_name>_check`) that has no endpoints at all: it
+    publishes nothing, so it can run beside a running server without touching the robot, and every
+    endpoint it counts is someone else's (a running server's publisher included)."""
+    # ImportError naming the extra when rclpy is missing:
+    from study_app.robot.ros2 import SENSOR_QOS, VELOCITY_QOS, Ros2Config, Ros2Graph, endpoint_node
+
+    config = Ros2Config(**options)
+    domain = config.resolved_domain_id()
+    app_node = f"{config.namespace}/{config.node_name}"
+    graph = await asyncio.to_thread(
+        Ros2Graph, node_name=f"{config.node_name}_check", namespace=config.namespace, domain_id=domain
+    )
+    report = CheckReport("ros2", f"domain {domain}, the app's node {app_node}")
     try:
         report.connected = True
-        # A little more for the rest of the graph (odometry, head) to be discovered too.
-        topics = await robot.topics(discovery_wait_s=min(0.5, discovery_s))
-        # The checking node publishes cmd_vel and head and subscribes to odometry and joint states
-        # itself: only the other nodes' endpoints say whether the robot's side is there.
-        report.topics = [SeenTopic(t.name, t.types, t.publishers, t.subscribers) for t in topics]
-        report.note = "counts leave out this check's own node"
+        cmd_vel = graph.resolve(config.cmd_vel_topic)
+        waited = await _wait_for_discovery(graph, cmd_vel, min_s=discovery_s)
+        report.topics = [SeenTopic(t.name, t.types, t.publishers, t.subscribers) for t in graph.topics()]
+        nodes = {endpoint_node(e) for t in report.topics for e in graph.publishers(t.name)}
+        server = (
+            f"; the app's node {app_node} is on the graph (a server running?)" if app_node in nodes else ""
+        )
+        report.note = (
+            f"discovery: {waited:.1f} s; read-only: the check's node {graph.name} publishes nothing, "
+            f"and counts include every node{server}"
+        )
         seen = {t.name: t for t in report.topics}
-        cmd_vel = robot.cmd_vel_topic
+        base = _judge(
+            seen,
+            cmd_vel,
+            config.cmd_vel_type,
+            need="subscriber",
+            required=True,
+            purpose="the base will not move (is the robot's velocity controller running? "
+            "STUDY_APP_ROS2_CMD_VEL_TOPIC names the topic)",
+            hint="set STUDY_APP_ROS2_STAMPED=" + ("false" if config.stamped else "true"),
+        )
         report.findings.append(
-            _judge(
-                seen,
-                cmd_vel,
-                config.cmd_vel_type,
-                need="subscriber",
-                required=True,
-                purpose="the base will not move (is the robot's velocity controller running? "
-                "STUDY_APP_ROS2_CMD_VEL_TOPIC names the topic)",
-                hint="set STUDY_APP_ROS2_STAMPED=" + ("false" if config.stamped else "true"),
+            _judge_ros2_qos(
+                base, graph.subscriptions(cmd_vel), config.cmd_vel_type, VELOCITY_QOS, we_publish=True
             )
         )
         if config.head_topic:
-            head = robot.resolve_topic_name(config.head_topic)
+            head = graph.resolve(config.head_topic)
+            finding = _judge(
+                seen,
+                head,
+                config.head_type,
+                need="subscriber",
+                required=False,
+                purpose="head commands will move nothing (STUDY_APP_ROS2_HEAD_TOPIC, _HEAD_MODE)",
+                hint="set STUDY_APP_ROS2_HEAD_MODE to match",
+            )
             report.findings.append(
-                _judge(
-                    seen,
-                    head,
-                    config.head_type,
-                    need="subscriber",
-                    required=False,
-                    purpose="head commands will move nothing (STUDY_APP_ROS2_HEAD_TOPIC, _HEAD_MODE)",
-                    hint="set STUDY_APP_ROS2_HEAD_MODE to match",
+                _judge_ros2_qos(
+                    finding, graph.subscriptions(head), config.head_type, VELOCITY_QOS, we_publish=True
                 )
             )
         for topic, ros_type, what in (
@@ -175,12 +250,13 @@ async def check_ros2(options: dict[str, Any], *, discovery_s: float) -> CheckRep
         ):
             if not topic:
                 continue
-            resolved = robot.resolve_topic_name(topic)
+            resolved = graph.resolve(topic)
+            finding = _judge(seen, resolved, ros_type, need="publisher", required=False, purpose=what)
             report.findings.append(
-                _judge(seen, resolved, ros_type, need="publisher", required=False, purpose=what)
+                _judge_ros2_qos(finding, graph.publishers(resolved), ros_type, SENSOR_QOS, we_publish=False)
             )
     finally:
-        await robot.close()  # which publishes one zero velocity: harmless, and what leaving should do
+        await asyncio.to_thread(graph.close)
     return report
 
 
@@ -196,6 +272,7 @@ class _RosapiClient:
         self._ids = itertools.count(1)
 
     async def call(self, service: str, args: dict[str, Any] | None = None) -> dict[str, Any] | None:
+        """The service's response values, or None if it failed or did not answer in time."""
         call_id = f"study-app-check:{next(self._ids)}"
         request: dict[str, Any] = {"op": "call_service", "id": call_id, "service": service}
         if args is not None:
@@ -214,6 +291,26 @@ class _RosapiClient:
         except TimeoutError:
             return None
         return None
+
+    @staticmethod
+    def is_bridge_node(name: str) -> bool:
+        """rosbridge's own nodes (`/rosbridge_websocket` in both ROS versions' launch files, also
+        rosbridge_tcp and the like, and rosapi), in any namespace. Whatever they publish or subscribe
+        is a rosbridge client's (this app's own advertise, say), never the robot's."""
+        base = name.rstrip("/").rsplit("/", 1)[-1]
+        return base.startswith("rosbridge") or base == "rosapi"
+
+    async def nodes(self, need: str, topic: str) -> tuple[list[str], list[str]] | None:
+        """The nodes publishing (`need` "publisher") or subscribing to `topic`, as rosapi names them
+        (its /rosapi/publishers and /rosapi/subscribers services, on ROS 1 and ROS 2 alike): the
+        robot's side, then rosbridge's own nodes. None if rosapi did not say."""
+        key = "publishers" if need == "publisher" else "subscribers"
+        answer = await self.call(f"/rosapi/{key}", {"topic": topic})
+        names = None if answer is None else answer.get(key)
+        if not isinstance(names, list):
+            return None
+        robot = [str(n) for n in names if not self.is_bridge_node(str(n))]
+        return robot, [str(n) for n in names if self.is_bridge_node(str(n))]
 
 
 async def check_rosbridge(options: dict[str, Any], *, discovery_s: float) -> CheckReport:
@@ -242,40 +339,59 @@ async def check_rosbridge(options: dict[str, Any], *, discovery_s: float) -> Che
                 return report
             names, types = listing.get("topics") or [], listing.get("types") or []
             type_of = {name: kind for name, kind in itertools.zip_longest(names, types) if name}
-            cmd_vel = config.cmd_vel_topic
-            answer = await rosapi.call("/rosapi/subscribers", {"topic": cmd_vel})
-            # rosapi names the subscribing nodes; each uses the topic's one advertised type.
-            cmd_vel_subscribers = None if answer is None else len(answer.get("subscribers") or [])
+            # What the robot's side must do: (topic, type, need, required, what goes wrong without it).
+            base_purpose = "the base will not move (is the robot's velocity controller running?)"
+            wanted = [(config.cmd_vel_topic, config.resolved_cmd_vel_type, "subscriber", True, base_purpose)]
+            if config.head_topic:
+                head_purpose = "head commands will move nothing"
+                wanted.append((config.head_topic, config.head_type, "subscriber", False, head_purpose))
+            if config.odom_topic:
+                odom_purpose = "the console shows a dead-reckoned pose"
+                wanted.append((config.odom_topic, config.odom_type, "publisher", False, odom_purpose))
+            # Real endpoint counts, never the topic's existence: on ROS 1 the app's own advertise
+            # creates the topic (rosbridge's node publishes it) with nobody subscribed. rosapi names
+            # the nodes; each endpoint is taken to use the topic's one listed type.
+            sides: dict[tuple[str, str], tuple[list[str], list[str]] | None] = {}
+            for topic in dict.fromkeys(w[0] for w in wanted):
+                if topic in type_of:
+                    for need in ("publisher", "subscriber"):
+                        sides[topic, need] = await rosapi.nodes(need, topic)
+
+            def robot_side(name: str, need: str) -> tuple[str, ...] | None:
+                side = sides.get((name, need))
+                return None if side is None else (type_of[name],) * len(side[0])
+
             report.topics = [
                 SeenTopic(
                     name,
                     (kind,) if kind else (),
-                    subscribers=(kind,) * cmd_vel_subscribers
-                    if name == cmd_vel and cmd_vel_subscribers is not None and kind
-                    else None,
+                    publishers=robot_side(name, "publisher"),
+                    subscribers=robot_side(name, "subscriber"),
                 )
                 for name, kind in type_of.items()
             ]
-            seen = {t.name: t for t in report.topics}
-            report.findings.append(
-                _judge(
-                    seen,
-                    cmd_vel,
-                    config.resolved_cmd_vel_type,
-                    need="subscriber",
-                    required=True,
-                    purpose="the base will not move (is the robot's velocity controller running?)",
-                    hint="set the adapter's stamped option to match",
-                )
+            own_nodes = sorted({node for side in sides.values() if side for node in side[1]})
+            report.note = "counts leave out rosbridge's own nodes" + (
+                f" ({', '.join(own_nodes)})" if own_nodes else ""
             )
-            for topic, ros_type, need, what in (
-                (config.head_topic, config.head_type, "subscriber", "head commands will move nothing"),
-                (config.odom_topic, config.odom_type, "publisher", "the console shows a dead-reckoned pose"),
-            ):
-                if topic:
-                    report.findings.append(
-                        _judge(seen, topic, ros_type, need=need, required=False, purpose=what)
-                    )
+            seen = {t.name: t for t in report.topics}
+            for topic, ros_type, need, required, purpose in wanted:
+                side = sides.get((topic, need))
+                if topic in seen and side is None:  # rosapi would not say: never guess from the topic
+                    text = f"rosapi did not list its {need}s: cannot check ({purpose})"
+                    report.findings.append(Finding(Verdict.WARNING, topic, text))
+                    continue
+                hint = "set the adapter's stamped option to match" if topic == config.cmd_vel_topic else ""
+                finding = _judge(
+                    seen, topic, ros_type, need=need, required=required, purpose=purpose, hint=hint
+                )
+                if side and side[0]:  # name the robot's nodes
+                    finding = Finding(finding.verdict, topic, f"{finding.text} ({', '.join(side[0])})")
+                elif side and side[1]:  # say why a topic with endpoints has none that count
+                    own = ", ".join(side[1])
+                    text = f"{finding.text}; the only {need} is rosbridge's own {own}, not the robot"
+                    finding = Finding(finding.verdict, topic, text)
+                report.findings.append(finding)
     except (OSError, TimeoutError) as exc:
         report.note = f"cannot connect to rosbridge at {config.url}: {exc}"
     except Exception as exc:  # websockets' handshake errors and the like: report, do not crash the CLI

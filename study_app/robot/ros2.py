@@ -14,12 +14,19 @@ Safety rules (the same as RosbridgeRobot's; tests/robot/test_ros2_robot.py check
 - If the robot's velocity subscriber goes away, the running base command fails; when a subscriber
   matches again, the first thing it hears is a zero. With `require_subscriber` (the default) a
   command fails at once while nobody listens, rather than "completing" on a robot that heard nothing.
+- A robot that dies without leaving the graph (killed, powered off, unplugged) stays "matched" until
+  its participant lease runs out, which is the robot's setting (Fast DDS: 20 s). So the adapter also
+  watches the acknowledgements of its reliable velocity publisher (`AckWatch`): a velocity message
+  still unacknowledged `ack_timeout_s` (0.5 s) after it was sent ends the stream like a lost
+  subscriber, and `connected` is false until the robot acknowledges again.
 - `close()` publishes zero, waits (briefly) until the robot acknowledged it, then destroys the node.
 
 Threads: rclpy spins in its own thread (a single-threaded executor), never on the web server's
 event loop. Subscription callbacks (odometry, joint states, publisher matches) copy the numbers they
 need and hand them to the loop with `loop.call_soon_threadsafe`; all adapter state is touched on the
-loop only. Publishing is done from the loop thread (rcl publishers are thread-safe).
+loop only. Publishing is done from the loop thread (rcl publishers are thread-safe). Acknowledgements
+are polled from the loop with a zero timeout: rclpy's `wait_for_all_acked` keeps the GIL while it
+waits, so a blocking wait, even in another thread, would stall the whole process.
 """
 
 from __future__ import annotations
@@ -39,12 +46,20 @@ try:
     from geometry_msgs.msg import Twist, TwistStamped
     from nav_msgs.msg import Odometry
     from rclpy.context import Context
-    from rclpy.duration import Duration
+    from rclpy.duration import Duration, Infinite
     from rclpy.event_handler import PublisherEventCallbacks, QoSPublisherMatchedInfo
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.node import Node
+    from rclpy.parameter import Parameter
     from rclpy.publisher import Publisher
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.qos import (
+        DurabilityPolicy,
+        HistoryPolicy,
+        LivelinessPolicy,
+        QoSProfile,
+        ReliabilityPolicy,
+        qos_policy_name_from_kind,
+    )
     from rclpy.signals import SignalHandlerOptions
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
@@ -66,9 +81,17 @@ HeadMode = Literal["trajectory", "array"]
 HEAD_MODES: tuple[str, ...] = ("trajectory", "array")
 # ROS_DOMAIN_ID's valid range with Fast DDS's default port mapping.
 MAX_DOMAIN_ID = 232
+# How often AckWatch is fed while something awaits acknowledgement (each poll costs ~0.1 ms), and
+# while the robot is lost (to see it back).
+ACK_POLL_S = 0.02
+ACK_POLL_LOST_S = 0.1
 
 # Velocity commands: every message must arrive (reliable), only the latest counts (depth 1), and a
 # subscriber that joins late must not be handed an old velocity (volatile).
+# Depth 1 also makes the robot acknowledge every message at once, which AckWatch relies on: Fast DDS
+# piggybacks a heartbeat (which a reliable reader must answer) on a message only when the writer's
+# history is full, which with depth 1 is after every message. With depth 2 or more the robot would
+# acknowledge only on the periodic heartbeat, every 3 s (measured with Fast DDS 3.2: ~6 ms vs 3.0 s).
 VELOCITY_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=1,
@@ -118,6 +141,10 @@ class Ros2Config:
     connect_timeout_s: float = 3.0
     # close() waits this long for the robot to acknowledge the final zero.
     zero_ack_timeout_s: float = 0.5
+    # A velocity message the robot has not acknowledged this long after it was sent means the robot
+    # stopped listening (killed, powered off, out of Wi-Fi range) though it is still on the graph:
+    # the stream stops. A live robot acknowledges in milliseconds (see AckWatch).
+    ack_timeout_s: float = 0.5
 
     def __post_init__(self) -> None:
         if (
@@ -147,6 +174,7 @@ class Ros2Config:
             "max_angular_speed_radps",
             "connect_timeout_s",
             "zero_ack_timeout_s",
+            "ack_timeout_s",
         ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
@@ -182,6 +210,9 @@ def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
     return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
+_NO_WAIT = Duration(nanoseconds=0)
+
+
 def duration_msg(seconds: float) -> Any:
     """A builtin_interfaces/Duration of `seconds` (>= 0)."""
     return Duration(nanoseconds=max(0, round(seconds * 1e9))).to_msg()
@@ -196,6 +227,234 @@ class TopicInfo:
     types: tuple[str, ...]
     publishers: tuple[str, ...]
     subscribers: tuple[str, ...]
+
+
+# ---------------------------------------------------------------------------------------------- QoS
+
+
+@dataclass(frozen=True)
+class QosMismatch:
+    """One QoS policy on which a subscription and a publisher cannot match (DDS then connects
+    nothing: no message flows, and neither side's matched count goes up)."""
+
+    policy: str  # "reliability", "durability", "deadline", "liveliness", "liveliness lease"
+    requested: str  # what the subscription asks for
+    offered: str  # what the publisher offers
+
+
+def _finite_s(duration: Duration) -> float | None:
+    """Seconds, or None for "not set" (0) and infinite: both mean no limit."""
+    ns = duration.nanoseconds
+    return None if ns <= 0 or duration == Infinite else ns / 1e9
+
+
+def _policy_name(value: Any) -> str:
+    return str(getattr(value, "name", value)).lower()
+
+
+def qos_mismatches(offered: QoSProfile, requested: QoSProfile) -> list[QosMismatch]:
+    """The request-vs-offer rules of DDS for the policies ROS 2 exposes: why a publisher with
+    `offered` and a subscription with `requested` would not match. Empty when they match.
+
+    Written out rather than rclpy's `qos_check_compatible`, which mistakes a profile's unset
+    deadline (0) for a deadline when the other profile, read from the graph, says "infinite".
+    History and depth are not part of it: they do not affect matching (and DDS discovery does
+    not even tell them: the graph reports them as unknown)."""
+    out: list[QosMismatch] = []
+    if (
+        requested.reliability == ReliabilityPolicy.RELIABLE
+        and offered.reliability == ReliabilityPolicy.BEST_EFFORT
+    ):
+        out.append(QosMismatch("reliability", "reliable", "best_effort"))
+    if (
+        requested.durability == DurabilityPolicy.TRANSIENT_LOCAL
+        and offered.durability == DurabilityPolicy.VOLATILE
+    ):
+        out.append(QosMismatch("durability", "transient_local", "volatile"))
+    wanted, given = _finite_s(requested.deadline), _finite_s(offered.deadline)
+    if wanted is not None and (given is None or given > wanted):
+        out.append(QosMismatch("deadline", f"{wanted:g} s", f"{given:g} s" if given else "none"))
+    if (
+        requested.liveliness == LivelinessPolicy.MANUAL_BY_TOPIC
+        and offered.liveliness != LivelinessPolicy.MANUAL_BY_TOPIC
+    ):
+        out.append(QosMismatch("liveliness", "manual_by_topic", _policy_name(offered.liveliness)))
+    wanted, given = (
+        _finite_s(requested.liveliness_lease_duration),
+        _finite_s(offered.liveliness_lease_duration),
+    )
+    if wanted is not None and (given is None or given > wanted):
+        out.append(QosMismatch("liveliness lease", f"{wanted:g} s", f"{given:g} s" if given else "none"))
+    return out
+
+
+def endpoint_node(endpoint: Any) -> str:
+    """The fully qualified node name of a graph endpoint (`TopicEndpointInfo`)."""
+    return f"{endpoint.node_namespace.rstrip('/')}/{endpoint.node_name}"
+
+
+def explain_unmatched(
+    endpoints: list[Any], expected_type: str, own_qos: QoSProfile, *, we_publish: bool
+) -> list[str]:
+    """For the robot's endpoints on a topic that do not match the app's (a different message type
+    or QoS), one sentence each saying why and what to change."""
+    out = []
+    for endpoint in endpoints:
+        who = endpoint_node(endpoint)
+        if endpoint.topic_type != expected_type:
+            out.append(f"{who} uses {endpoint.topic_type}, the app {expected_type}")
+            continue
+        offered, requested = (
+            (own_qos, endpoint.qos_profile) if we_publish else (endpoint.qos_profile, own_qos)
+        )
+        for m in qos_mismatches(offered, requested):
+            if we_publish:
+                out.append(
+                    f"incompatible QoS: {who} asks for {m.policy} {m.requested}, the app publishes "
+                    f"{m.offered}; set the robot's subscriber to {m.policy} {m.offered}"
+                )
+            else:
+                out.append(
+                    f"incompatible QoS: {who} publishes {m.policy} {m.offered}, the app asks for "
+                    f"{m.requested}; set the robot's publisher to {m.policy} {m.requested}"
+                )
+    return out
+
+
+# ---------------------------------------------------------------------------------------------- graph
+
+
+class _ReadOnlyNode(Node):
+    """A node without a single endpoint, to read the graph and nothing else.
+
+    rclpy's Node always creates a /parameter_events publisher and publishes on it while declaring
+    `use_sim_time`; refusing that one publisher (rclpy treats a missing one as "none") leaves a node
+    that cannot publish at all. The type description service is switched off by its parameter."""
+
+    def create_publisher(self, *args: Any, **kwargs: Any) -> Any:
+        topic = args[1] if len(args) > 1 else kwargs.get("topic")
+        if topic == "/parameter_events":
+            return None
+        raise RuntimeError("the graph reader publishes nothing")
+
+
+class Ros2Graph:
+    """A read-only look at a ROS 2 graph (for `study-app robot check`): its own context and a node
+    with no publishers, subscriptions or services, so that it can run beside a running server
+    without touching the robot. No executor: graph queries read rmw's graph cache directly."""
+
+    def __init__(self, *, node_name: str, namespace: str = "", domain_id: int) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            self.node = _ReadOnlyNode(
+                node_name,
+                namespace=namespace or None,
+                context=self.context,
+                start_parameter_services=False,
+                use_global_arguments=False,
+                enable_rosout=False,
+                parameter_overrides=[Parameter("start_type_description_service", value=False)],
+            )
+        except Exception:
+            self.context.try_shutdown()
+            raise
+
+    @property
+    def name(self) -> str:
+        return str(self.node.get_fully_qualified_name())
+
+    def resolve(self, topic: str) -> str:
+        return str(self.node.resolve_topic_name(topic))
+
+    def snapshot(self) -> tuple[Any, ...]:
+        """What discovery has found so far, to tell when it stops changing: nodes, topics and
+        their types, and the endpoints on each topic."""
+        nodes = tuple(sorted(self.node.get_node_names_and_namespaces()))
+        topics = tuple(
+            (name, tuple(types), self.node.count_publishers(name), self.node.count_subscribers(name))
+            for name, types in sorted(self.node.get_topic_names_and_types())
+        )
+        return nodes, topics
+
+    def topics(self) -> list[TopicInfo]:
+        """Every topic with the types of its endpoints (this node has none to leave out)."""
+        return [
+            TopicInfo(
+                name,
+                tuple(types),
+                tuple(e.topic_type for e in self.node.get_publishers_info_by_topic(name)),
+                tuple(e.topic_type for e in self.node.get_subscriptions_info_by_topic(name)),
+            )
+            for name, types in self.node.get_topic_names_and_types()
+        ]
+
+    def publishers(self, topic: str) -> list[Any]:
+        return list(self.node.get_publishers_info_by_topic(topic))
+
+    def subscriptions(self, topic: str) -> list[Any]:
+        return list(self.node.get_subscriptions_info_by_topic(topic))
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self.context.try_shutdown()
+
+
+# ---------------------------------------------------------------------------------------------- liveliness
+
+
+class AckWatch:
+    """Is the robot still acknowledging the velocity messages? Pure bookkeeping on the loop's clock;
+    the adapter feeds it each publish and each poll of `wait_for_all_acked` (zero timeout).
+
+    A live robot acknowledges each message within milliseconds (Fast DDS, depth 1: the heartbeat
+    rides on the message; measured ~6 ms, and at worst 0.18 s on a 2-core machine with both cores
+    busy). A killed one never does. So: time during which something published stays unacknowledged
+    is added up, poll by poll, and once it reaches `timeout_s` the robot is lost. Only time between
+    polls that came on schedule counts (each gap at most `max_step_s`): if the app's own loop stalls,
+    the robot's acknowledgement may well have come meanwhile, so the stall is not held against it.
+    One poll that finds everything acknowledged clears it all, and ends a loss."""
+
+    def __init__(self, timeout_s: float, *, max_step_s: float = 0.1) -> None:
+        self.timeout_s = timeout_s
+        self.max_step_s = max_step_s
+        self.pending = False  # something was published that no poll has seen acknowledged yet
+        self.lost = False
+        self.unacked_s = 0.0
+        self._since = 0.0
+
+    @property
+    def watching(self) -> bool:
+        """Polls are needed: something awaits acknowledgement, or the robot is lost (to see it back)."""
+        return self.pending or self.lost
+
+    def published(self, now: float) -> None:
+        if not self.pending:
+            self.pending = True
+            self._since = now
+
+    def observe(self, all_acked: bool, now: float) -> Literal["lost", "back"] | None:
+        """One poll's answer; returns "lost" or "back" when that changes."""
+        if all_acked:
+            self.pending = False
+            self.unacked_s = 0.0
+            if self.lost:
+                self.lost = False
+                return "back"
+            return None
+        if not self.pending:  # unacknowledged without a publish we noted: count from now
+            self.published(now)
+        self.unacked_s += min(max(0.0, now - self._since), self.max_step_s)
+        self._since = now
+        if not self.lost and self.unacked_s >= self.timeout_s:
+            self.lost = True
+            return "lost"
+        return None
+
+    def reset(self) -> None:
+        """Nobody subscribes any more: nothing is owed."""
+        self.pending = self.lost = False
+        self.unacked_s = 0.0
 
 
 class _Ros2Node:
@@ -227,12 +486,21 @@ class _Ros2Node:
                 TwistStamped if config.stamped else Twist,
                 config.cmd_vel_topic,
                 VELOCITY_QOS,
-                event_callbacks=PublisherEventCallbacks(matched=self._on_matched),
+                event_callbacks=PublisherEventCallbacks(
+                    matched=self._on_matched, incompatible_qos=self._incompatible(config.cmd_vel_topic)
+                ),
             )
             self.head: Publisher[Any] | None = None
             if config.head_topic:
                 head_type = JointTrajectory if config.head_mode == "trajectory" else Float64MultiArray
-                self.head = self.node.create_publisher(head_type, config.head_topic, VELOCITY_QOS)
+                self.head = self.node.create_publisher(
+                    head_type,
+                    config.head_topic,
+                    VELOCITY_QOS,
+                    event_callbacks=PublisherEventCallbacks(
+                        incompatible_qos=self._incompatible(config.head_topic)
+                    ),
+                )
             if config.odom_topic:
                 self.node.create_subscription(Odometry, config.odom_topic, self._on_odometry, SENSOR_QOS)
             if config.joint_states_topic and config.head_topic:
@@ -273,6 +541,19 @@ class _Ros2Node:
 
     def _on_matched(self, info: QoSPublisherMatchedInfo) -> None:
         self._hand_over(self._robot._on_subscribers_changed, int(info.current_count))
+
+    @staticmethod
+    def _incompatible(topic: str) -> Any:
+        # In the app's log (rclpy's default handler writes to ROS's own log only).
+        def warn(info: Any) -> None:
+            log.warning(
+                "ros2: a subscriber on %s asks for QoS the app's publisher does not offer (%s): it "
+                "will hear nothing; `study-app robot check` says what to change",
+                topic,
+                qos_policy_name_from_kind(info.last_policy_kind).lower(),
+            )
+
+        return warn
 
     def _on_odometry(self, msg: Odometry) -> None:
         pose, twist = msg.pose.pose, msg.twist.twist
@@ -323,6 +604,23 @@ class _Ros2Node:
     def subscriber_count(self) -> int:
         return self.cmd_vel.get_subscription_count()
 
+    def all_acked(self) -> bool:
+        """Has every matched reliable subscriber acknowledged everything published on cmd_vel?
+        A poll: rclpy keeps the GIL while `wait_for_all_acked` waits, so never wait here.
+        (True with no subscriber; best-effort subscribers owe no acknowledgement.)"""
+        return bool(self.cmd_vel.wait_for_all_acked(_NO_WAIT))
+
+    def unmatched_cmd_vel_subscribers(self) -> list[str]:
+        """Why the robot's subscriptions on cmd_vel (on the graph, not matched) do not match."""
+        topic = self.resolved_cmd_vel_topic
+        me = (self.node.get_name(), self.node.get_namespace())
+        others = [
+            e
+            for e in self.node.get_subscriptions_info_by_topic(topic)
+            if (e.node_name, e.node_namespace) != me
+        ]
+        return explain_unmatched(others, self.config.cmd_vel_type, VELOCITY_QOS, we_publish=True)
+
     # ---- any thread (blocking: call through asyncio.to_thread)
 
     def topics(self) -> list[TopicInfo]:
@@ -340,9 +638,6 @@ class _Ros2Node:
             )
             for name, types in self.node.get_topic_names_and_types()
         ]
-
-    def wait_zero_acknowledged(self, timeout_s: float) -> bool:
-        return bool(self.cmd_vel.wait_for_all_acked(Duration(nanoseconds=round(timeout_s * 1e9))))
 
     def destroy(self) -> None:
         self._stopping.set()
@@ -379,6 +674,8 @@ class Ros2Robot(StreamingRobotAdapter):
         self.joint_state_count = 0
         self._loop: asyncio.AbstractEventLoop | None = None
         self._flush_handle: asyncio.TimerHandle | None = None
+        self._acks = AckWatch(self.config.ack_timeout_s)
+        self._ack_poll: asyncio.TimerHandle | None = None
 
     # ------------------------------------------------------------ lifecycle
 
@@ -388,8 +685,13 @@ class Ros2Robot(StreamingRobotAdapter):
 
     @property
     def connected(self) -> bool:
-        """The node runs and the robot's velocity subscriber is matched."""
-        return self._ros is not None and self._cmd_vel_subscribers > 0
+        """The node runs, the robot's velocity subscriber is matched, and it acknowledges what it is sent."""
+        return self._ros is not None and self._cmd_vel_subscribers > 0 and not self._acks.lost
+
+    @property
+    def acknowledging(self) -> bool:
+        """False while the robot leaves velocity messages unacknowledged (see AckWatch)."""
+        return not self._acks.lost
 
     @property
     def head_connected(self) -> bool:
@@ -435,9 +737,18 @@ class Ros2Robot(StreamingRobotAdapter):
             self.cmd_vel_topic,
         )
         if not await self.wait_connected(self.config.connect_timeout_s):
-            log.warning(
-                "ros2: nothing subscribes to %s yet; is the robot's controller running?", self.cmd_vel_topic
-            )
+            unmatched = self._ros.unmatched_cmd_vel_subscribers()
+            if unmatched:
+                log.warning(
+                    "ros2: nothing that subscribes to %s matches: %s",
+                    self.cmd_vel_topic,
+                    "; ".join(unmatched),
+                )
+            else:
+                log.warning(
+                    "ros2: nothing subscribes to %s yet; is the robot's controller running?",
+                    self.cmd_vel_topic,
+                )
 
     async def wait_connected(self, timeout_s: float) -> bool:
         try:
@@ -452,20 +763,37 @@ class Ros2Robot(StreamingRobotAdapter):
             return
         await self.stop()
         ros, self._ros = self._ros, None
-        if self._cmd_vel_subscribers > 0:
-            acknowledged = await asyncio.to_thread(ros.wait_zero_acknowledged, self.config.zero_ack_timeout_s)
-            if not acknowledged:
-                log.warning(
-                    "ros2: the robot did not acknowledge the final zero within %ss",
-                    self.config.zero_ack_timeout_s,
-                )
+        if self._ack_poll is not None:
+            self._ack_poll.cancel()
+            self._ack_poll = None
+        # A robot that is not acknowledging anyway (lost) would only delay the shutdown.
+        if (
+            self._cmd_vel_subscribers > 0
+            and not self._acks.lost
+            and not await self._wait_all_acked(ros, self.config.zero_ack_timeout_s)
+        ):
+            log.warning(
+                "ros2: the robot did not acknowledge the final zero within %ss",
+                self.config.zero_ack_timeout_s,
+            )
         await asyncio.to_thread(ros.destroy)
         if self._flush_handle is not None:
             self._flush_handle.cancel()
             self._flush_handle = None
         self._cmd_vel_subscribers = 0
+        self._acks.reset()
         self._matched.clear()
         self._notify(force=True)
+
+    @staticmethod
+    async def _wait_all_acked(ros: _Ros2Node, timeout_s: float) -> bool:
+        # Polled, not `wait_for_all_acked(timeout)` in a thread: that keeps the GIL while it waits.
+        deadline = time.monotonic() + timeout_s
+        while not ros.all_acked():
+            if time.monotonic() >= deadline:
+                return False
+            await asyncio.sleep(0.005)
+        return True
 
     async def topics(self, discovery_wait_s: float = 0.0) -> list[TopicInfo]:
         """The topics this node sees on the graph, after waiting `discovery_wait_s` for discovery."""
@@ -480,22 +808,74 @@ class Ros2Robot(StreamingRobotAdapter):
     def _on_subscribers_changed(self, count: int) -> None:
         if self._ros is None:  # starting (start() reads the count itself) or closing: not news
             return
-        was_connected = self._cmd_vel_subscribers > 0
+        was_connected = self.connected
+        was_matched = self._cmd_vel_subscribers > 0
         self._cmd_vel_subscribers = max(0, count)
         if self._cmd_vel_subscribers > 0:
             self._matched.set()
             if self._zero_pending and self._motion is None:
-                # The robot lost us earlier: whatever it last heard, it now hears zero first.
-                self._ros.publish_twist(0.0, 0.0)
+                # The robot lost us earlier: whatever it last heard, it now hears zero first. (A
+                # robot that was killed may still be matched beside the new one until its lease
+                # ends; until then nothing is all-acknowledged, and the adapter stays unconnected.)
+                self._send_twist(0.0, 0.0)
                 self._zero_pending = False
         else:
             self._matched.clear()
-            if was_connected:
+            self._acks.reset()  # nobody left to acknowledge anything
+            if was_matched:
                 log.warning("ros2: the robot stopped listening on %s", self.cmd_vel_topic)
                 self._zero_pending = True
                 self._fail_running_motion(f"the robot stopped listening on {self.cmd_vel_topic}")
-        if was_connected != (self._cmd_vel_subscribers > 0):
+        if was_connected != self.connected:
             self._notify(force=True)
+
+    # ------------------------------------------------------------ acknowledgements (on the loop)
+
+    def _send_twist(self, linear: float, angular: float) -> None:
+        """Every cmd_vel publish goes through here, so that AckWatch sees it."""
+        ros = self._ros_node()
+        ros.publish_twist(linear, angular)
+        if self._loop is None:
+            return
+        self._acks.published(self._loop.time())
+        if self._ack_poll is None:
+            self._ack_poll = self._loop.call_later(ACK_POLL_S, self._poll_acks)
+
+    def _poll_acks(self) -> None:
+        self._ack_poll = None
+        ros, loop = self._ros, self._loop
+        if ros is None or loop is None:
+            return
+        change = self._acks.observe(ros.all_acked(), loop.time())
+        if change == "lost":
+            self._on_acks_lost()
+        elif change == "back":
+            self._on_acks_back()
+        if self._acks.watching and self._ros is not None:
+            # While lost, a slower poll is enough to see the robot come back.
+            delay = ACK_POLL_LOST_S if self._acks.lost else ACK_POLL_S
+            self._ack_poll = loop.call_later(delay, self._poll_acks)
+
+    def _on_acks_lost(self) -> None:
+        detail = (
+            f"the robot stopped acknowledging velocity messages on {self.cmd_vel_topic} "
+            f"(none for {self.config.ack_timeout_s:g} s): it stopped listening, crashed or is out of reach"
+        )
+        log.warning("ros2: %s; the stream is stopped", detail)
+        self._fail_running_motion(detail)
+        # Zero now, in case the robot is alive but slow: then it stops rather than running on until
+        # its own command timeout. And zero again first once it is back (or a new one matches).
+        with contextlib.suppress(Ros2Unavailable):
+            self._send_twist(0.0, 0.0)
+        self._zero_pending = True
+        self._notify(force=True)
+
+    def _on_acks_back(self) -> None:
+        log.info("ros2: the robot acknowledges on %s again", self.cmd_vel_topic)
+        if self._zero_pending and self._motion is None and self._cmd_vel_subscribers > 0:
+            self._send_twist(0.0, 0.0)
+            self._zero_pending = False
+        self._notify(force=True)
 
     def _fail_running_motion(self, detail: str) -> None:
         motion = self._motion
@@ -542,7 +922,7 @@ class Ros2Robot(StreamingRobotAdapter):
 
     # rcl publishes without blocking: these are coroutines only to fit StreamingRobotAdapter.
     async def _publish_twist(self, linear: float, angular: float) -> None:
-        self._ros_node().publish_twist(linear, angular)
+        self._send_twist(linear, angular)
 
     async def _publish_head(self, pan: float, tilt: float, duration_s: float) -> None:
         self._ros_node().publish_head(pan, tilt, duration_s)
@@ -552,8 +932,17 @@ class Ros2Robot(StreamingRobotAdapter):
     def _refusal(self, kind: CommandKind) -> str | None:
         if self._ros is None:
             return "the ROS 2 node is not running"
-        if self.config.require_subscriber and self._cmd_vel_subscribers == 0 and kind in BASE_KINDS:
-            return f"nothing subscribes to {self.cmd_vel_topic}: is the robot's controller running?"
+        if self.config.require_subscriber and kind in BASE_KINDS:
+            if self._cmd_vel_subscribers == 0:
+                unmatched = self._ros.unmatched_cmd_vel_subscribers()
+                if unmatched:  # something listens, but DDS will not connect it to the app
+                    return f"nothing that subscribes to {self.cmd_vel_topic} matches: " + "; ".join(unmatched)
+                return f"nothing subscribes to {self.cmd_vel_topic}: is the robot's controller running?"
+            if self._acks.lost:
+                return (
+                    f"the robot does not acknowledge velocity messages on {self.cmd_vel_topic}: it stopped "
+                    "listening, crashed or is out of reach (commands resume once it acknowledges again)"
+                )
         if kind in HEAD_KINDS and not self.config.head_topic:
             return "this robot has no head topic configured"
         return None

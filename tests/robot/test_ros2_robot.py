@@ -304,7 +304,7 @@ async def test_losing_the_wizard_client_sends_zero(make_robot: RobotFactory, pee
     assert (await asyncio.wait_for(task, 0.2)).status is CommandStatus.PREEMPTED
     await ends_with_zero(peer)
     assert peer.arrivals("/cmd_vel")[-1].t - lost_at < 0.1
-    assert twist_values(peer.messages("/cmd_vel")[0]) == (0.0, 0.8)
+    assert twist_values(peer.messages("/cmd_vel")[0]) == (0.0, pytest.approx(math.radians(45)))  # the default
 
 
 async def test_a_stale_command_publishes_nothing(make_robot: RobotFactory, peer: Ros2Peer) -> None:
