@@ -1,5 +1,7 @@
 // The camera page: getUserMedia, then JPEG frames over /ws/camera while the console has the browser
 // camera on for this participant's block. Each binary message: 8 bytes float64 (capture time, ms) + JPEG.
+import { openSocket } from "/static/socket.js";
+
 const config = JSON.parse(document.getElementById("camera-config").textContent);
 const status = document.getElementById("camera-status");
 const say = (text) => { status.textContent = text; };
@@ -25,21 +27,22 @@ async function start() {
   }
   video.srcObject = stream;
   await video.play();
-  let active = false, fps = config.fps, busy = false, socket = null, sent = 0;
-  const connect = () => {
-    socket = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws/camera`);
-    socket.binaryType = "arraybuffer";
-    socket.addEventListener("message", (e) => {
+  let active = false, fps = config.fps, busy = false, sent = 0;
+  // A camera unpaired meanwhile (4403) keeps trying, as the page cannot do anything else.
+  const link = openSocket("/ws/camera", {
+    binaryType: "arraybuffer",
+    stopCodes: [],
+    onMessage(e) {
       const msg = JSON.parse(e.data);
       if (msg.type === "status") { active = msg.active; fps = msg.fps || fps; say(active ? "Sending to the console" : "Paired: waiting for the console to start the camera"); }
       if (msg.type === "error") say(msg.message);
-    });
-    socket.addEventListener("close", () => { active = false; say("Reconnecting…"); setTimeout(connect, 1000); });
-  };
-  connect();
+    },
+    onClose() { active = false; say("Reconnecting…"); },
+  });
   const tick = () => {
     setTimeout(tick, 1000 / fps);
-    if (!active || busy || socket.readyState !== WebSocket.OPEN || socket.bufferedAmount > 500000) return;
+    const socket = link.socket;
+    if (!active || busy || !link.isOpen() || socket.bufferedAmount > 500000) return;
     busy = true;  // latest frame wins: a frame still encoding or in flight means this tick is skipped
     canvas.width = video.videoWidth; canvas.height = video.videoHeight;
     canvas.getContext("2d").drawImage(video, 0, 0);
@@ -49,8 +52,7 @@ async function start() {
       if (!blob) return;
       const head = new DataView(new ArrayBuffer(8));
       head.setFloat64(0, captured);
-      socket.send(await new Blob([head.buffer, blob]).arrayBuffer());
-      sent += 1;
+      if (link.send(await new Blob([head.buffer, blob]).arrayBuffer())) sent += 1;
     }, "image/jpeg", 0.7);
   };
   tick();

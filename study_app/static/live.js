@@ -1,6 +1,7 @@
 // The console's camera panel: camera choice, and the live view (video + skeleton) from /ws/live/blocks/N.
 // The suggestions themselves arrive through the wizard console's own socket (wizard.js).
 import { drawFrame, jpegImage } from "/static/live-skeleton.js";
+import { openSocket } from "/static/socket.js";
 
 const panel = document.getElementById("live-panel");
 const $ = (id) => document.getElementById(id);
@@ -54,22 +55,25 @@ async function post(path, body) {
 }
 
 function connect() {
-  const scheme = location.protocol === "https:" ? "wss" : "ws";
-  const socket = new WebSocket(`${scheme}://${location.host}/ws/live/blocks/${blockId}?${new URLSearchParams({ csrf })}`);
-  live.socket = socket;
-  socket.addEventListener("message", async (e) => {
-    const msg = JSON.parse(e.data);
-    if (msg.type === "status") { render(msg.status); return; }
-    if (msg.type !== "frame") return;
-    live.frames += 1;
-    live.lastFrame = { seq: msg.seq, fps: msg.fps, processed: msg.processed, dropped: msg.dropped, pose: !!msg.pose };
-    const image = msg.jpeg ? await jpegImage(msg.jpeg) : null;
-    drawFrame($("live-canvas"), image, msg.pose);
-    const p = msg.prediction;
-    $("live-prediction").textContent = p ? `${p.task}: ${p.label} ${p.confidence.toFixed(2)}` : (msg.pose ? "" : "nobody in view");
-    stats();
+  // Logged out (4403): stop; anything else reconnects with the shared backoff.
+  openSocket(`/ws/live/blocks/${blockId}?${new URLSearchParams({ csrf })}`, {
+    stopCodes: [4403],
+    onConnecting(socket) { live.socket = socket; },
+    onMessage,
   });
-  socket.addEventListener("close", (e) => { if (e.code !== 4403) setTimeout(connect, 1000); });
+}
+
+async function onMessage(e) {
+  const msg = JSON.parse(e.data);
+  if (msg.type === "status") { render(msg.status); return; }
+  if (msg.type !== "frame") return;
+  live.frames += 1;
+  live.lastFrame = { seq: msg.seq, fps: msg.fps, processed: msg.processed, dropped: msg.dropped, pose: !!msg.pose };
+  const image = msg.jpeg ? await jpegImage(msg.jpeg) : null;
+  drawFrame($("live-canvas"), image, msg.pose);
+  const p = msg.prediction;
+  $("live-prediction").textContent = p ? `${p.task}: ${p.label} ${p.confidence.toFixed(2)}` : (msg.pose ? "" : "nobody in view");
+  stats();
 }
 
 $("live-form").addEventListener("submit", (e) => {

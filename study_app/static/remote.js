@@ -2,10 +2,11 @@
 // Commands go over the same socket protocol as the wizard console, and the server marks them `remote`.
 // The page sends the dead-man heartbeat (heartbeat.js): if its link freezes, the server stops the robot.
 import { Heartbeat } from "/static/heartbeat.js";
+import { openSocket } from "/static/socket.js";
 
 const config = JSON.parse(document.getElementById("remote-config").textContent);
 const status = document.getElementById("remote-status");
-const state = { socket: null, held: null, retryMs: 500, gamepadDirection: null, sent: [] };
+const state = { socket: null, link: null, held: null, gamepadDirection: null, sent: [] };
 window.remoteController = state;  // for the browser tests
 
 function say(text, kind = "ok") { status.textContent = text; status.dataset.state = kind; }
@@ -26,39 +27,38 @@ function waitForPairing() {
 }
 
 function connect() {
-  const scheme = location.protocol === "https:" ? "wss" : "ws";
-  const socket = new WebSocket(`${scheme}://${location.host}/ws/remote`);
-  state.socket = socket;
-  socket.addEventListener("open", () => { state.retryMs = 500; });
-  socket.addEventListener("message", (e) => {
-    heartbeat.heard();
-    if (heartbeat.isEcho(e.data)) return;
-    const msg = JSON.parse(e.data);
-    if (msg.type === "hello") {
-      heartbeat.attach(socket, msg.heartbeat_ms);
-      const snap = msg.snapshot;
-      say(`Ready · ${snap.participant.code} · ${snap.block.condition.label} (${snap.block.status})`);
-    } else if (msg.type === "snapshot") {
-      say(`Ready · ${msg.snapshot.participant.code} · ${msg.snapshot.block.condition.label} (${msg.snapshot.block.status})`);
-    } else if (msg.type === "error") {
-      say(msg.message, "error");
-    }
-  });
-  socket.addEventListener("close", (e) => {
-    heartbeat.detach();
-    say("Connection lost: reconnecting…", "error");
-    if (e.code === 4403) { location.reload(); return; }
-    setTimeout(connect, state.retryMs);
-    state.retryMs = Math.min(state.retryMs * 2, 8000);
+  // 4404 (no remote block yet) keeps trying; 4403 (not paired any more) reloads to the pairing code.
+  state.link = openSocket("/ws/remote", {
+    stopCodes: [4403],
+    onConnecting(socket) { state.socket = socket; },
+    onMessage(e, socket) {
+      heartbeat.heard();
+      if (heartbeat.isEcho(e.data)) return;
+      const msg = JSON.parse(e.data);
+      if (msg.type === "hello") {
+        heartbeat.attach(socket, msg.heartbeat_ms);
+        const snap = msg.snapshot;
+        say(`Ready · ${snap.participant.code} · ${snap.block.condition.label} (${snap.block.status})`);
+      } else if (msg.type === "snapshot") {
+        say(`Ready · ${msg.snapshot.participant.code} · ${msg.snapshot.block.condition.label} (${msg.snapshot.block.status})`);
+      } else if (msg.type === "error") {
+        say(msg.message, "error");
+      }
+    },
+    onClose(e) {
+      heartbeat.detach();
+      say("Connection lost: reconnecting…", "error");
+      if (e.code === 4403) location.reload();
+    },
   });
 }
 
 function send(name, hold) {
-  if (!state.socket || state.socket.readyState !== WebSocket.OPEN) return;
+  if (!state.link || !state.link.isOpen()) return;
   const message = { type: "command", name };
   if (hold) message.hold = true;
   state.sent.push(name);
-  state.socket.send(JSON.stringify(message));
+  state.link.send(JSON.stringify(message));
 }
 
 function press(button) {

@@ -2,9 +2,9 @@
 // participant's tablet answers, submits, connects or goes away, and the page reloads its tablet
 // status and responses table over HTTP (the login is checked there). The forms are left alone, so
 // a half-typed pairing code survives.
-const scheme = location.protocol === "https:" ? "wss:" : "ws:";
+import { openSocket } from "/static/socket.js";
+
 const REPLACED = ["tablet-state", "responses"];
-let backoff = 1000;
 let pending = null;
 
 async function refresh() {
@@ -23,21 +23,12 @@ async function refresh() {
   }
 }
 
-function connect() {
-  const socket = new WebSocket(`${scheme}//${location.host}${location.pathname}/ws`);
-  socket.addEventListener("open", () => {
-    backoff = 1000;
-  });
-  socket.addEventListener("message", () => {
+// Logged out (4403): nothing to watch. Any other close: reconnect with the shared backoff.
+openSocket(`${location.pathname}/ws`, {
+  stopCodes: [4403],
+  onMessage() {
     // A burst of taps on the tablet becomes one reload.
     clearTimeout(pending);
     pending = setTimeout(refresh, 200);
-  });
-  socket.addEventListener("close", (event) => {
-    if (event.code === 4403) return; // logged out: nothing to watch
-    setTimeout(connect, backoff);
-    backoff = Math.min(backoff * 2, 15000);
-  });
-}
-
-connect();
+  },
+});

@@ -1,6 +1,7 @@
 // The wizard console: one WebSocket per block (protocol in docs/wizard.md), no framework.
 // Observers get the same page with every control disabled; the server refuses their messages anyway.
 import { Heartbeat } from "/static/heartbeat.js";
+import { openSocket } from "/static/socket.js";
 import { drawTopView, TrailRecorder } from "/static/wizard-topview.js";
 
 const config = JSON.parse(document.getElementById("wz-config").textContent);
@@ -10,7 +11,7 @@ const isWizard = config.role === "wizard";
 
 const state = {
   snapshot: null, commands: [], robot: null, prediction: null, autoTimer: null,
-  serverOffsetMs: 0, socket: null, retryMs: 500, events: [], connected: false,
+  serverOffsetMs: 0, socket: null, link: null, events: [], connected: false,
 };
 const trail = new TrailRecorder(4000);
 // Only a console that can move the robot beats; the server stops its motions if the beat stops.
@@ -24,32 +25,27 @@ window.wizardConsole = state;
 // ---------------------------------------------------------------- socket
 
 function connect() {
-  const scheme = location.protocol === "https:" ? "wss" : "ws";
   const query = new URLSearchParams({ csrf, observe: config.observe ? "1" : "0" });
-  const socket = new WebSocket(`${scheme}://${location.host}${config.ws_path}?${query}`);
-  state.socket = socket;
-  setLink("connecting");
-  socket.addEventListener("open", () => { state.retryMs = 500; });
-  socket.addEventListener("message", (e) => {
-    heartbeat.heard();
-    if (!heartbeat.isEcho(e.data)) handle(JSON.parse(e.data));
-  });
-  socket.addEventListener("close", (e) => {
-    heartbeat.detach();
-    state.connected = false;
-    setLink(e.code === 4403 ? "refused" : "offline");
-    if (e.code === 4403 || e.code === 4404) return;
-    setTimeout(connect, state.retryMs);  // the server restarted: reconnect and reload from the DB
-    state.retryMs = Math.min(state.retryMs * 2, 8000);
+  return openSocket(`${config.ws_path}?${query}`, {
+    onConnecting(socket) { state.socket = socket; setLink("connecting"); },
+    onMessage(e) {
+      heartbeat.heard();
+      if (!heartbeat.isEcho(e.data)) handle(JSON.parse(e.data));
+    },
+    // Then the socket opens again after a server restart and reloads from the DB (hello).
+    onClose(e) {
+      heartbeat.detach();
+      state.connected = false;
+      setLink(e.code === 4403 ? "refused" : "offline");
+    },
   });
 }
 
 function send(message) {
-  if (!state.socket || state.socket.readyState !== WebSocket.OPEN) {
+  if (!state.link || !state.link.send(JSON.stringify(message))) {
     toast("Not connected to the server; the command was not sent.");
     return false;
   }
-  state.socket.send(JSON.stringify(message));
   return true;
 }
 
@@ -373,5 +369,5 @@ function noteField() {
 }
 
 wire();
-connect();
+state.link = connect();
 requestAnimationFrame(tickTimer);

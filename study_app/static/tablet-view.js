@@ -1,0 +1,372 @@
+// The tablet's screens: the pairing code, the waiting screen, and the questionnaire (its items, its
+// progress, its pages, and which answers are missing or were not accepted). It only shows things:
+// what is open lives in the page's state (tablet.js), and a tap goes to the page through `onAnswer`.
+import { saveLanguage, saveStore } from "/static/tablet-store.js";
+
+// The tablet's own words, in the questionnaire's language (the waiting screen keeps the last one).
+// Spanish and Catalan are this platform's translations, like the instruments' (see docs/tablet.md).
+const UI = {
+  en: {
+    part: (n) => `Part ${n}`, final: "Final questions",
+    nth: (i, n) => `questionnaire ${i} of ${n}`,
+    answered: (done, total) => `${done} of ${total} answered`,
+    question: (i, total, done) => `Question ${i} of ${total} · ${done} answered`,
+    everyQuestion: "Please answer every question.", required: "required", pleaseAnswer: "Please answer this question.",
+    submit: "Submit", next: "Next", back: "Back",
+    missingOne: "One question is not answered yet; it is marked in red.",
+    missingMany: (n) => `${n} questions are not answered yet; they are marked in red.`,
+    notAccepted: (reason) => `This answer was not accepted: ${reason}`,
+    sending: "Sending your answers…",
+    kept: "Your answers are kept on this tablet and will be sent when the connection returns.",
+    offline: "You are offline. Your answers are kept on this tablet and will be sent when the connection returns.",
+    yourAnswer: "Your answer:", notAnswered: "not answered",
+    thanks: "Thank you", wait: "Please wait. The experimenter will tell you when to continue.",
+  },
+  es: {
+    part: (n) => `Parte ${n}`, final: "Preguntas finales",
+    nth: (i, n) => `cuestionario ${i} de ${n}`,
+    answered: (done, total) => `${done} de ${total} respondidas`,
+    question: (i, total, done) => `Pregunta ${i} de ${total} · ${done} respondidas`,
+    everyQuestion: "Responda a todas las preguntas.", required: "obligatoria", pleaseAnswer: "Responda a esta pregunta.",
+    submit: "Enviar", next: "Siguiente", back: "Atrás",
+    missingOne: "Falta una pregunta por responder; está marcada en rojo.",
+    missingMany: (n) => `Faltan ${n} preguntas por responder; están marcadas en rojo.`,
+    notAccepted: (reason) => `Esta respuesta no se ha aceptado: ${reason}`,
+    sending: "Enviando sus respuestas…",
+    kept: "Sus respuestas se guardan en esta tableta y se enviarán cuando vuelva la conexión.",
+    offline: "Sin conexión. Sus respuestas se guardan en esta tableta y se enviarán cuando vuelva la conexión.",
+    yourAnswer: "Su respuesta:", notAnswered: "sin responder",
+    thanks: "Gracias", wait: "Espere, por favor. La persona que dirige el estudio le indicará cuándo continuar.",
+  },
+  ca: {
+    part: (n) => `Part ${n}`, final: "Preguntes finals",
+    nth: (i, n) => `qüestionari ${i} de ${n}`,
+    answered: (done, total) => `${done} de ${total} respostes`,
+    question: (i, total, done) => `Pregunta ${i} de ${total} · ${done} respostes`,
+    everyQuestion: "Respongui totes les preguntes.", required: "obligatòria", pleaseAnswer: "Respongui aquesta pregunta.",
+    submit: "Envia", next: "Següent", back: "Enrere",
+    missingOne: "Falta respondre una pregunta; està marcada en vermell.",
+    missingMany: (n) => `Falten ${n} preguntes per respondre; estan marcades en vermell.`,
+    notAccepted: (reason) => `Aquesta resposta no s'ha acceptat: ${reason}`,
+    sending: "S'estan enviant les respostes…",
+    kept: "Les respostes es guarden en aquesta tauleta i s'enviaran quan torni la connexió.",
+    offline: "Sense connexió. Les respostes es guarden en aquesta tauleta i s'enviaran quan torni la connexió.",
+    yourAnswer: "La seva resposta:", notAnswered: "sense resposta",
+    thanks: "Gràcies", wait: "Esperi, si us plau. La persona que dirigeix l'estudi li dirà quan ha de continuar.",
+  },
+};
+let t = UI.en;
+
+const $ = (id) => document.getElementById(id);
+const screens = ["unpaired", "waiting", "sending", "questionnaire"];
+
+// The page's state, {current, layout, online}, read on every call; onAnswer(key, value) on every tap.
+let tablet = { current: null, layout: "list", online: true };
+let onAnswer = () => {};
+
+export function bind(pageState, answerHook) {
+  tablet = pageState;
+  onAnswer = answerHook;
+}
+
+export function setLanguage(lang) {
+  t = UI[lang] || UI.en;
+  saveLanguage(lang);
+  $("offline").textContent = t.offline;
+  for (const id of ["wait-title", "sending-title"]) $(id).textContent = t.thanks;
+  $("wait-text").textContent = t.wait;
+  $("q-submit").textContent = t.submit;
+  $("q-next").textContent = t.next;
+  $("q-prev").textContent = t.back;
+}
+
+export function showOffline(offline) {
+  $("offline").hidden = !offline;
+}
+
+// ---------------------------------------------------------------------------------------- screens
+
+export function show(name) {
+  const screen = $(`screen-${name}`);
+  const changed = screen.hidden;
+  for (const other of screens) $(`screen-${other}`).hidden = other !== name;
+  if (!changed) return;
+  window.scrollTo(0, 0);
+  // Screen readers and keyboards start at the new screen's heading.
+  const heading = screen.querySelector("h1");
+  heading.setAttribute("tabindex", "-1");
+  heading.focus({ preventScroll: true });
+}
+
+export function showSending() {
+  $("sending-text").textContent = tablet.online ? t.sending : t.kept;
+  show("sending");
+}
+
+let codeExpiresAt = 0;
+
+function showExpiry() {
+  const minutes = Math.max(1, Math.ceil((codeExpiresAt - Date.now()) / 60000));
+  $("pair-expiry").textContent = minutes === 1 ? "1 minute" : `${minutes} minutes`;
+}
+setInterval(() => {
+  if (!$("screen-unpaired").hidden) showExpiry();
+}, 15000);
+
+let expiryTimer = null;
+
+// The pairing code, and (when it runs out) a fetch of a fresh one through `refetch`.
+export function showUnpaired(state, refetch) {
+  $("pair-code").textContent = `${state.code.slice(0, 3)} ${state.code.slice(3)}`;
+  if (state.qr_svg) $("pair-qr").innerHTML = state.qr_svg; // server-rendered SVG of our own QR code
+  codeExpiresAt = Date.now() + state.expires_in_s * 1000;
+  showExpiry();
+  expiryTimer = setTimeout(refetch, (state.expires_in_s + 1) * 1000); // fetches a fresh code
+  show("unpaired");
+}
+
+export function clearExpiry() {
+  clearTimeout(expiryTimer);
+}
+
+// ---------------------------------------------------------------------------------- questionnaire
+
+function el(tag, attrs = {}, ...children) {
+  const node = document.createElement(tag);
+  for (const [name, value] of Object.entries(attrs)) {
+    if (value === null || value === undefined || value === false) continue;
+    if (name === "class") node.className = value;
+    else if (name === "text") node.textContent = value;
+    else node.setAttribute(name, value === true ? "" : String(value));
+  }
+  for (const child of children) if (child) node.append(child);
+  return node;
+}
+
+function radio(item, value, label, ariaLabel, className) {
+  const input = el("input", {
+    type: "radio",
+    name: `q-${item.key}`,
+    value: String(value),
+    "aria-label": ariaLabel,
+  });
+  input.addEventListener("change", () => {
+    if (input.checked) onAnswer(item.key, typeof value === "number" ? value : String(value));
+  });
+  return el("label", { class: className }, input, el("span", { text: label }));
+}
+
+function ratingControl(item) {
+  const points = item.points;
+  const labels = item.anchors && item.anchors.labels.length ? item.anchors.labels : null;
+  const row = el("div", { class: "q-points", style: `--points:${points}` });
+  for (let n = 1; n <= points; n += 1) {
+    let aria = String(n);
+    if (labels) aria = `${n}: ${labels[n - 1]}`;
+    else if (item.anchors && n === 1) aria = `1: ${item.anchors.low}`;
+    else if (item.anchors && n === points) aria = `${n}: ${item.anchors.high}`;
+    row.append(radio(item, n, String(n), aria, "q-point"));
+  }
+  const parts = [row];
+  if (labels) {
+    parts.push(el("div", { class: "q-labels", style: `--points:${points}`, "aria-hidden": "true" },
+      ...labels.map((text) => el("span", { text }))));
+  } else if (item.anchors) {
+    parts.push(el("div", { class: "q-anchors", "aria-hidden": "true" },
+      el("span", { text: item.anchors.low }), el("span", { text: item.anchors.high })));
+  }
+  return parts;
+}
+
+function choiceControl(item) {
+  return [el("div", { class: "q-choices" },
+    ...item.choices.map((choice) => radio(item, choice.value, choice.label, choice.label, "q-choice")))];
+}
+
+function sliderControl(item, labelId) {
+  const input = el("input", {
+    type: "range", min: item.min, max: item.max, step: item.step || "any",
+    class: "untouched", "aria-labelledby": labelId, "aria-valuetext": t.notAnswered,
+    style: item.step ? `--ticks:${Math.round((item.max - item.min) / item.step)}` : null,
+  });
+  const shown = el("span", { class: "q-slider-value", text: t.notAnswered });
+  const record = () => {
+    input.classList.remove("untouched");
+    input.setAttribute("aria-valuetext", input.value);
+    shown.textContent = input.value;
+    onAnswer(item.key, Number(input.value));
+  };
+  input.addEventListener("change", record);
+  input.addEventListener("input", () => {
+    input.classList.remove("untouched");
+    shown.textContent = input.value;
+  });
+  const parts = [el("div", { class: "q-slider" }, input), el("p", { class: "muted" }, `${t.yourAnswer} `, shown)];
+  if (item.anchors) {
+    parts.splice(1, 0, el("div", { class: "q-anchors", "aria-hidden": "true" },
+      el("span", { text: item.anchors.low }), el("span", { text: item.anchors.high })));
+  }
+  return parts;
+}
+
+function textControl(item, labelId) {
+  const input = item.type === "number"
+    ? el("input", { type: "number", inputmode: "numeric", min: item.min, max: item.max, step: item.step,
+      "aria-labelledby": labelId })
+    : el("textarea", { maxlength: item.max_length, rows: 3, "aria-labelledby": labelId });
+  input.addEventListener("change", () => {
+    const raw = input.value.trim();
+    if (raw === "") return;
+    onAnswer(item.key, item.type === "number" ? Number(raw) : raw);
+  });
+  return [input];
+}
+
+function renderItem(item, index, total, markRequired) {
+  const labelId = `label-${item.key}`;
+  const isRadio = ["likert", "semantic_differential", "choice"].includes(item.type);
+  const container = el(isRadio ? "fieldset" : "div", {
+    class: "q-item",
+    "data-item": item.key,
+    id: `item-${item.key}`,
+    role: isRadio ? "radiogroup" : "group",
+    "aria-labelledby": labelId,
+    "aria-required": item.required ? "true" : null,
+  });
+  if (item.section) container.append(el("p", { class: "q-section", text: item.section }));
+  const heading = el(isRadio ? "legend" : "p", { id: labelId, class: "q-text" },
+    el("span", { class: "q-number", text: `${index + 1}.` }),
+    item.title ? el("strong", { text: `${item.title}. ` }) : null,
+    document.createTextNode(item.text),
+    markRequired && item.required ? el("span", { class: "q-required", text: t.required }) : null);
+  container.append(heading);
+  let controls;
+  if (item.type === "likert" || item.type === "semantic_differential") controls = ratingControl(item);
+  else if (item.type === "choice") controls = choiceControl(item);
+  else if (item.type === "slider") controls = sliderControl(item, labelId);
+  else controls = textControl(item, labelId);
+  container.append(...controls, el("p", { class: "q-flag", text: t.pleaseAnswer }),
+    el("p", { class: "q-error", role: "alert", hidden: true }));
+  return container;
+}
+
+export function renderQuestionnaire() {
+  const { instrument } = tablet.current;
+  document.body.classList.toggle("paged", tablet.layout === "paged");
+  $("screen-questionnaire").setAttribute("lang", instrument.language);
+  const part = tablet.current.partNumber ? t.part(tablet.current.partNumber) : t.final;
+  $("q-part").textContent = tablet.current.count > 1 ? `${part} · ${t.nth(tablet.current.index, tablet.current.count)}` : part;
+  $("q-title").textContent = instrument.title;
+  const everyRequired = instrument.items.every((item) => item.required);
+  $("q-instructions").textContent = instrument.instructions
+    + (everyRequired ? ` ${t.everyQuestion}` : "");
+  const container = $("q-items");
+  container.replaceChildren(...instrument.items.map(
+    (item, index) => renderItem(item, index, instrument.items.length, !everyRequired)));
+  $("q-missing").hidden = true;
+  refreshValues();
+  showPage();
+}
+
+export function refreshValues() {
+  for (const item of tablet.current.instrument.items) {
+    const entry = tablet.current.store.answers[item.key];
+    const node = $(`item-${item.key}`);
+    if (!node || !entry) continue;
+    if (["likert", "semantic_differential", "choice"].includes(item.type)) {
+      for (const input of node.querySelectorAll("input[type=radio]")) input.checked = input.value === String(entry.value);
+    } else {
+      const input = node.querySelector("input, textarea");
+      if (document.activeElement !== input) input.value = String(entry.value);
+      if (item.type === "slider") {
+        input.classList.remove("untouched");
+        input.setAttribute("aria-valuetext", String(entry.value));
+        node.querySelector(".q-slider-value").textContent = String(entry.value);
+      }
+    }
+  }
+  updateProgress();
+}
+
+function answeredCount() {
+  return tablet.current.instrument.items.filter((item) => tablet.current.store.answers[item.key] !== undefined).length;
+}
+
+export function updateProgress() {
+  const total = tablet.current.instrument.items.length;
+  const done = answeredCount();
+  const bar = $("q-progressbar");
+  bar.setAttribute("aria-valuemax", String(total));
+  bar.setAttribute("aria-valuenow", String(done));
+  $("q-progress-fill").style.width = `${(100 * done) / total}%`;
+  $("q-progress-text").textContent = tablet.layout === "paged"
+    ? t.question(tablet.current.store.page + 1, total, done)
+    : t.answered(done, total);
+}
+
+export function showPage() {
+  const items = tablet.current.instrument.items;
+  const paged = tablet.layout === "paged";
+  const page = Math.min(tablet.current.store.page || 0, items.length - 1);
+  tablet.current.store.page = page;
+  items.forEach((item, index) => {
+    $(`item-${item.key}`).hidden = paged && index !== page;
+  });
+  $("q-prev").hidden = !paged || page === 0;
+  $("q-next").hidden = !paged || page === items.length - 1;
+  $("q-submit").hidden = paged && page !== items.length - 1;
+  updateProgress();
+}
+
+export function goToPage(page) {
+  tablet.current.store.page = page;
+  saveStore(tablet.current.store);
+  showPage();
+  window.scrollTo(0, 0);
+}
+
+export function showItemError(key, reason) {
+  const node = $(`item-${key}`);
+  if (!node) return;
+  const message = node.querySelector(".q-error");
+  message.textContent = t.notAccepted(reason);
+  message.hidden = false;
+}
+
+export function missingItem(item) {
+  return item.required && tablet.current.store.answers[item.key] === undefined;
+}
+
+export function flagMissing(keys) {
+  const missing = new Set(keys);
+  for (const item of tablet.current.instrument.items) {
+    const node = $(`item-${item.key}`);
+    node.classList.toggle("missing", missing.has(item.key));
+    if (missing.has(item.key)) node.setAttribute("aria-invalid", "true");
+    else node.removeAttribute("aria-invalid");
+  }
+  const count = missing.size;
+  const notice = $("q-missing");
+  notice.textContent = count === 1 ? t.missingOne : t.missingMany(count);
+  notice.hidden = false;
+  const firstIndex = tablet.current.instrument.items.findIndex((item) => missing.has(item.key));
+  if (tablet.layout === "paged") goToPage(firstIndex);
+  const first = $(`item-${tablet.current.instrument.items[firstIndex].key}`);
+  first.scrollIntoView({ block: "center" });
+  const focusable = first.querySelector("input, textarea");
+  if (focusable) focusable.focus({ preventScroll: true });
+}
+
+// A tap was recorded: the item is no longer missing, and the progress moves.
+export function showAnswered(key) {
+  const node = $(`item-${key}`);
+  node.classList.remove("missing");
+  node.removeAttribute("aria-invalid");
+  node.querySelector(".q-error").hidden = true;
+  if (!tablet.current.instrument.items.some((item) => missingItem(item))) hideMissing();
+  updateProgress();
+}
+
+export function hideMissing() {
+  $("q-missing").hidden = true;
+}
