@@ -23,7 +23,7 @@ from pathlib import Path
 from _gesture_data import imported_dataset  # benchmarks/_gesture_data.py: the script folder is on sys.path
 
 from gesture_model.evaluate import loso
-from gesture_model.train import Preset, get_preset
+from gesture_model.presets import Preset, get_preset
 
 
 def static_ladder() -> list[tuple[str, Preset]]:

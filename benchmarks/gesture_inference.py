@@ -26,16 +26,16 @@ import torch  # noqa: E402
 
 from gesture_model.checkpoint import build_checkpoint  # noqa: E402
 from gesture_model.features import frame_features  # noqa: E402
-from gesture_model.models import build_ensemble, config_to_dict  # noqa: E402
+from gesture_model.models import build_ensemble, config_from_dict, config_to_dict  # noqa: E402
 from gesture_model.predict import GesturePredictor  # noqa: E402
-from gesture_model.train import _config_object, get_preset  # noqa: E402
+from gesture_model.presets import get_preset  # noqa: E402
 
 TARGET_US = 50.0
 
 
 def untrained_predictor() -> GesturePredictor:
     preset = get_preset("static", "best")
-    config = _config_object("mlp", {**preset.model, "input_dim": preset.features.per_frame_dim,
+    config = config_from_dict("mlp", {**preset.model, "input_dim": preset.features.per_frame_dim,
                                      "n_classes": len(preset.labels)})
     model = build_ensemble("mlp", config, preset.train.ensemble)
     checkpoint = build_checkpoint(task="static", preset="best", labels=list(preset.labels),

@@ -22,7 +22,8 @@ from _gesture_data import imported_dataset  # benchmarks/_gesture_data.py: the s
 
 from gesture_model.datasets import Clip
 from gesture_model.predict import NO_GESTURE, GesturePredictor, StreamingPredictor
-from gesture_model.train import get_preset, train_model
+from gesture_model.presets import get_preset
+from gesture_model.train import train_model
 
 TRAIN = ["S1", "S2", "S3", "S4", "S5", "S6"]
 TEST = ["S7", "S8"]

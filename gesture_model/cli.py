@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from gesture_model.landmarks import MediaPipeUnavailableError
-from gesture_model.train import PRESET_NAMES, TASKS
+from gesture_model.presets import PRESET_NAMES, TASKS
 
 
 def _subjects(text: str | None) -> list[str] | None:

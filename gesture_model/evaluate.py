@@ -22,17 +22,10 @@ import torch
 from sklearn.metrics import confusion_matrix, precision_recall_fscore_support
 
 from gesture_model.datasets import Clip, GestureDataset
-from gesture_model.predict import NO_GESTURE, GesturePredictor
-from gesture_model.train import (
-    Preset,
-    TrainedModel,
-    _build,
-    clip_label,
-    clip_logits,
-    get_preset,
-    softmax,
-    train_model,
-)
+from gesture_model.predict import NO_GESTURE, GesturePredictor, softmax
+from gesture_model.presets import Preset, get_preset
+from gesture_model.samples import build_data, clip_label
+from gesture_model.train import TrainedModel, clip_logits, train_model
 
 
 def classification_metrics(y_true: Sequence[str], y_pred: Sequence[str], labels: Sequence[str]) -> dict[str, Any]:
@@ -67,7 +60,7 @@ def classification_metrics(y_true: Sequence[str], y_pred: Sequence[str], labels:
 def predict_clips(trained: TrainedModel, clips: Sequence[Clip]) -> list[dict[str, Any]]:
     """Per clip: true and predicted label, calibrated confidence and whether it passes the threshold."""
     preset = trained.preset
-    data = _build(clips, preset, training=False)
+    data = build_data(clips, preset, training=False)
     with torch.no_grad():
         logits = clip_logits(trained.model, preset.architecture, data, preset.features).numpy()
     probabilities = softmax(logits, trained.temperature)

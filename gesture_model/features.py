@@ -15,7 +15,7 @@ fps; every frame then gets the normalised pose plus its velocity.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, fields
 from typing import Any, Literal
 
 import numpy as np
@@ -112,14 +112,6 @@ class FeatureSpec:
         if "landmarks" in values:
             values["landmarks"] = tuple(int(i) for i in values["landmarks"])
         return cls(**values)
-
-
-@dataclass
-class HandInput:
-    """Hand landmarks ``(..., 2, 21, 3)`` and which of them were found ``(..., 2)``."""
-
-    landmarks: np.ndarray
-    detected: np.ndarray = field(default_factory=lambda: np.zeros((2,), dtype=bool))
 
 
 def check_pose(pose: np.ndarray, *, sequence: bool | None = None) -> np.ndarray:

@@ -17,7 +17,8 @@ from gesture_model.evaluate import (
     plot_confusion,
     write_confusion_csv,
 )
-from gesture_model.train import get_preset, train_model
+from gesture_model.presets import get_preset
+from gesture_model.train import train_model
 
 
 def test_metrics_by_hand() -> None:

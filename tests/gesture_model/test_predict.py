@@ -16,7 +16,8 @@ from gesture_model.checkpoint import CheckpointError, load_checkpoint
 from gesture_model.datasets import GestureDataset
 from gesture_model.evaluate import predict_clips, predict_clips_with
 from gesture_model.predict import NO_GESTURE, GesturePredictor, Prediction, StreamingPredictor
-from gesture_model.train import TrainedModel, get_preset, train_model
+from gesture_model.presets import get_preset
+from gesture_model.train import TrainedModel, train_model
 
 
 def _tiny(task: str, **features: object) -> object:
@@ -52,6 +53,19 @@ def test_checkpoint_holds_everything_and_loads_with_weights_only(static_checkpoi
         assert key in raw
     assert raw["training_subjects"] == ["S1", "S2", "S3"] and raw["ensemble"] == 2
     assert raw["feature_spec"]["hands"] is True and "epochs" in raw["metrics"]
+
+
+def test_a_checkpoint_with_training_settings_since_removed_still_loads(static_checkpoint: Path, tmp_path: Path,
+                                                                      pose_factory: Callable[..., np.ndarray]) -> None:
+    # Checkpoints written before TrainConfig.noise_std was removed store it in train_config; the
+    # stored training settings are a record, never read back into a TrainConfig.
+    raw = torch.load(static_checkpoint, weights_only=True)
+    assert "noise_std" not in raw["train_config"]["train"]
+    raw["train_config"]["train"]["noise_std"] = 0.0
+    torch.save(raw, tmp_path / "older.pt")
+    older = GesturePredictor.from_checkpoint(tmp_path / "older.pt")
+    pose = pose_factory(np.random.default_rng(0), arm="left")
+    assert older.predict(pose).probabilities == GesturePredictor.from_checkpoint(static_checkpoint).predict(pose).probabilities
 
 
 class Payload:

@@ -9,19 +9,12 @@ import pandas as pd
 import pytest
 import torch
 
+from gesture_model.calibration import fit_temperature, rejection_threshold
 from gesture_model.datasets import DYNAMIC_GESTURES, GestureDataset
 from gesture_model.predict import NO_GESTURE, GesturePredictor
-from gesture_model.train import (
-    PRESETS,
-    Preset,
-    build_static,
-    fit_temperature,
-    get_preset,
-    none_clips,
-    rejection_threshold,
-    subject_folds,
-    train_model,
-)
+from gesture_model.presets import PRESETS, Preset, get_preset
+from gesture_model.samples import build_static
+from gesture_model.train import none_clips, subject_folds, train_model
 
 
 def tiny(task: str, preset: str = "best", **train: object) -> Preset:
@@ -127,15 +120,16 @@ def test_errors_are_actionable(static_dataset: GestureDataset) -> None:
 
 
 def test_geometry_augmentation_turns_scales_and_keeps_velocities_consistent(dynamic_dataset: GestureDataset) -> None:
+    from gesture_model.augmentation import Augmenter
     from gesture_model.features import sequence_pose_slices
-    from gesture_model.train import _pad_arrays, _Trainer, build_sequences
+    from gesture_model.samples import build_sequences, pad_arrays
 
     preset = tiny("dynamic", rotate_deg=30.0, scale_jitter=0.2, amplitude_jitter=0.3, time_warp=0.0, hand_dropout=0.0)
     data = build_sequences(dynamic_dataset.select(subjects=["S1", "S2"]).clips(), preset, training=False)
     # Crops of different lengths in one padded batch.
-    batch, mask = _pad_arrays([data.variants[0][0], data.variants[-1][0][:20]])
-    trainer = _Trainer(preset, batch.shape[2], seed=0)
-    augmented = trainer._augment(batch, mask)
+    batch, mask = pad_arrays([data.variants[0][0], data.variants[-1][0][:20]])
+    augmenter = Augmenter(preset.train, preset.features, np.random.default_rng(0))
+    augmented = augmenter.augment(batch, mask)
     position, velocity = sequence_pose_slices(preset.features)
     assert velocity is not None and augmented.shape == batch.shape
     for row, length in enumerate(mask.sum(axis=1)):
@@ -150,19 +144,19 @@ def test_geometry_augmentation_turns_scales_and_keeps_velocities_consistent(dyna
         rest[position] = rest[velocity] = False
         assert np.array_equal(after[:, rest], before[:, rest])
     # Without augmentation settings nothing changes.
-    plain = _Trainer(tiny("dynamic", rotate_deg=0.0, scale_jitter=0.0, amplitude_jitter=0.0, time_warp=0.0,
-                          hand_dropout=0.0), batch.shape[2], seed=0)
-    assert plain._augment(batch, mask) is batch
+    plain = tiny("dynamic", rotate_deg=0.0, scale_jitter=0.0, amplitude_jitter=0.0, time_warp=0.0, hand_dropout=0.0)
+    assert Augmenter(plain.train, plain.features, np.random.default_rng(0)).augment(batch, mask) is batch
 
 
 def test_time_warp_keeps_each_crops_length_ends_and_order() -> None:
-    from gesture_model.train import _pad_arrays, _Trainer
+    from gesture_model.augmentation import Augmenter
+    from gesture_model.samples import pad_arrays
 
     preset = tiny("dynamic", time_warp=0.5)
     width = preset.features.per_frame_dim
     ramps = [np.tile(np.arange(n, dtype=np.float32)[:, None], (1, width)) for n in (30, 21)]
-    batch, mask = _pad_arrays(ramps)
-    warped = _Trainer(preset, width, seed=3)._time_warp(batch, mask.sum(axis=1))
+    batch, mask = pad_arrays(ramps)
+    warped = Augmenter(preset.train, preset.features, np.random.default_rng(3)).time_warp(batch, mask.sum(axis=1))
     assert warped.shape == batch.shape
     for row, length in enumerate((30, 21)):
         values = warped[row, :length, 0]

@@ -1,0 +1,156 @@
+"""Samples: a clip's model inputs, and the training/validation data a :class:`Preset` is fitted on.
+
+Static data are frames (each frame one sample, scored per clip by averaging logits); dynamic data
+are per clip a list of variants (speeds x mirroring) of ``(L, D)`` sequences, cropped and augmented
+by the trainer.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+import torch
+
+from gesture_model.datasets import Clip
+from gesture_model.features import (
+    FeatureSpec,
+    evenly_spaced,
+    mirror_hands,
+    mirror_pose,
+    sequence_features,
+    static_inputs,
+)
+from gesture_model.predict import NO_GESTURE
+from gesture_model.presets import Preset
+
+# Mirroring a person swaps which arm is raised: the meaning of these labels swaps with it.
+MIRROR_LABELS: dict[str, str] = {"left": "right", "right": "left"}
+
+def clip_label(clip: Clip, labels: Sequence[str], *, mirrored: bool = False) -> int:
+    gesture = MIRROR_LABELS.get(clip.gesture, clip.gesture) if mirrored else clip.gesture
+    if NO_GESTURE in labels and clip.meta["kind"] == "static":
+        gesture = NO_GESTURE  # a held pose, to a dynamic model: static_as_none
+    if gesture not in labels:
+        raise ValueError(f"clip {clip.clip_id}: gesture {gesture!r} is not one of the labels {list(labels)}")
+    return labels.index(gesture)
+
+
+def _clip_arrays(clip: Clip, mirrored: bool) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    pose, hands, detected = clip.pose, clip.hands, clip.hands_detected
+    if mirrored:
+        pose = mirror_pose(pose)
+        if hands is not None and detected is not None:
+            hands, detected = mirror_hands(hands, detected)
+    return pose, hands, detected
+
+
+def clip_inputs(clip: Clip, spec: FeatureSpec, task: str, *, mirrored: bool = False, speed: float = 1.0,
+                training: bool = False) -> np.ndarray:
+    """Model inputs of a clip: static ``(K, D)`` frames, dynamic ``(L, D)`` sequence or ``(steps * D,)``."""
+    pose, hands, detected = _clip_arrays(clip, mirrored)
+    if task == "static":
+        return static_inputs(pose, spec, hands, detected, last=spec.frames if training else spec.predict_frames)
+    sequence = sequence_features(pose, clip.timestamps / speed, spec, hands, detected)
+    if spec.sequence_steps:
+        return evenly_spaced(sequence, spec.sequence_steps).reshape(-1)
+    return sequence
+
+
+@dataclass
+class StaticData:
+    """Frame samples ``x`` (N, D), labels ``y`` (N,), and each frame's clip index for clip-level scores."""
+
+    x: torch.Tensor
+    y: torch.Tensor
+    clip_index: torch.Tensor
+    clip_labels: torch.Tensor
+
+
+@dataclass
+class SequenceData:
+    """Per clip, a list of variants (speed x mirror) of ``(L, D)`` sequences, and clip labels."""
+
+    variants: list[list[np.ndarray]]
+    labels: np.ndarray
+
+
+FeatureCache = dict[tuple[str, bool, float, bool], np.ndarray]
+
+
+def _cached_inputs(cache: FeatureCache | None, clip: Clip, spec: FeatureSpec, task: str, *, mirrored: bool,
+                   speed: float = 1.0, training: bool = False) -> np.ndarray:
+    """:func:`clip_inputs`, memoised per training run: inner folds reuse each clip's features."""
+    key = (clip.clip_id, mirrored, speed, training)
+    if cache is not None and key in cache:
+        return cache[key]
+    inputs = clip_inputs(clip, spec, task, mirrored=mirrored, speed=speed, training=training)
+    if cache is not None:
+        cache[key] = inputs
+    return inputs
+
+
+def build_static(clips: Sequence[Clip], preset: Preset, *, training: bool, cache: FeatureCache | None = None) -> StaticData:
+    xs, ys, index, clip_labels = [], [], [], []
+    mirrors = (False, True) if training and preset.train.mirror else (False,)
+    for number, clip in enumerate(clips):
+        clip_labels.append(clip_label(clip, preset.labels))
+        for mirrored in mirrors:
+            frames = _cached_inputs(cache, clip, preset.features, "static", mirrored=mirrored, training=training)
+            xs.append(frames)
+            ys += [clip_label(clip, preset.labels, mirrored=mirrored)] * len(frames)
+            index += [number] * len(frames)
+    return StaticData(
+        x=torch.from_numpy(np.concatenate(xs)),
+        y=torch.tensor(ys),
+        clip_index=torch.tensor(index),
+        clip_labels=torch.tensor(clip_labels),
+    )
+
+
+def build_sequences(clips: Sequence[Clip], preset: Preset, *, training: bool,
+                    cache: FeatureCache | None = None) -> SequenceData:
+    # Sequences stay un-flattened here even for fixed-size (sequence_steps) inputs: crops come first.
+    spec = replace(preset.features, sequence_steps=0)
+    mirrors = (False, True) if training and preset.train.mirror else (False,)
+    speeds = preset.train.speeds if training else (1.0,)
+    variants = [
+        [_cached_inputs(cache, clip, spec, "dynamic", mirrored=m, speed=s) for m in mirrors for s in speeds]
+        for clip in clips
+    ]
+    labels = np.array([clip_label(clip, preset.labels) for clip in clips])  # no dynamic label is lateral
+    return SequenceData(variants=variants, labels=labels)
+
+
+def pad_arrays(sequences: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    length = max(len(s) for s in sequences)
+    batch = np.zeros((len(sequences), length, sequences[0].shape[1]), np.float32)
+    mask = np.zeros((len(sequences), length), dtype=bool)
+    for row, sequence in enumerate(sequences):
+        batch[row, : len(sequence)] = sequence
+        mask[row, : len(sequence)] = True
+    return batch, mask
+
+
+def pad(sequences: Sequence[np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
+    batch, mask = pad_arrays(sequences)
+    return torch.from_numpy(batch), torch.from_numpy(mask)
+
+
+def data_labels(data: StaticData | SequenceData) -> np.ndarray:
+    return data.clip_labels.numpy() if isinstance(data, StaticData) else data.labels
+
+
+def build_data(clips: Sequence[Clip], preset: Preset, *, training: bool,
+           cache: FeatureCache | None = None) -> StaticData | SequenceData:
+    if preset.task == "static":
+        return build_static(clips, preset, training=training, cache=cache)
+    return build_sequences(clips, preset, training=training, cache=cache)
+
+
+def input_dim(data: StaticData | SequenceData, spec: FeatureSpec) -> int:
+    if isinstance(data, StaticData):
+        return int(data.x.shape[1])
+    width = int(data.variants[0][0].shape[1])
+    return width * spec.sequence_steps if spec.sequence_steps else width
