@@ -20,8 +20,8 @@ from collections.abc import Callable
 import pandas as pd
 import pingouin as pg
 
-from study_app.analysis.report import analyze_study
 from study_app.analysis.simulate import simulate_study
+from study_app.analysis.study import analyze_study
 
 SIZES = (15, 1_000, 10_000)
 BASELINE_SIZES = (15, 10_000)

@@ -41,7 +41,7 @@ def pair_remote_and_start(data_dir: Path, block_id: int) -> str:
     """Pair a remote page to P01 and start `block_id`; the remote's cookie."""
     from study_app.config import Settings
     from study_app.db import make_engine, make_session_factory
-    from study_app.questionnaire import pairing
+    from study_app.devices import service as pairing
     from study_app.studies.models import Participant, Study
     from study_app.wizard import service as wizard_service
 

@@ -98,7 +98,8 @@ class FloodSource(FrameSource):
 def train_checkpoint(folder: Path) -> Path:
     from gesture_model.checkpoint import save_checkpoint
     from gesture_model.datasets import import_iri
-    from gesture_model.train import get_preset, train_model
+    from gesture_model.presets import get_preset
+    from gesture_model.train import train_model
 
     dataset = import_iri(datasets_root(), folder / "iri", hands="no", progress=False, subjects=["S1", "S2", "S3"])
     preset = get_preset("static", "paper")

@@ -75,6 +75,7 @@ class Settings(BaseSettings):
     camera_fps: int = Field(default=15, ge=1, le=60)
     live_min_confidence: float = Field(default=0.6, ge=0, le=1)
     live_hold_frames: int = Field(default=5, ge=1)
+    live_dynamic_hold: int = Field(default=1, ge=1)  # dynamic predictions (one per hop) in a row
     live_cooldown_s: float = Field(default=2.0, ge=0)
     live_record: bool = True
 

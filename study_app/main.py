@@ -13,11 +13,12 @@ from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.middleware.sessions import SessionMiddleware
 
-from study_app.auth.dependencies import LoginRequired
+from study_app.auth.exceptions import LoginRequired
 from study_app.auth.router import router as auth_router
 from study_app.auth.service import LoginThrottle
 from study_app.config import Settings, get_settings
 from study_app.db import make_engine, make_session_factory
+from study_app.devices.router import router as devices_router
 from study_app.live.manager import open_live
 from study_app.live.router import router as live_router
 from study_app.migrate import check_current
@@ -119,6 +120,7 @@ def create_app(settings: Settings | None = None, *, check_migrations: bool = Tru
     app.include_router(auth_router)
     app.include_router(studies_router)
     app.include_router(questionnaire_router)
+    app.include_router(devices_router)
     app.include_router(wizard_router)
     app.include_router(reports_router)
     app.include_router(live_router)

@@ -3,9 +3,10 @@
 from study_app.audit import Audit
 from study_app.auth.models import Experimenter
 from study_app.db import Base
-from study_app.questionnaire.models import Answer, DevicePairing, Response
+from study_app.devices.models import DevicePairing
+from study_app.events.models import Event
+from study_app.questionnaire.models import Answer, Response
 from study_app.studies.models import Block, Condition, Participant, Study, Trial
-from study_app.wizard.models import Event
 
 __all__ = [
     "Answer",

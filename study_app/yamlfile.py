@@ -2,8 +2,9 @@
 
 `parse_yaml_with_lines` builds `LineDict` / `LineList` (a dict / list that knows its line and the
 line of each key or item) and refuses duplicate keys (PyYAML would silently keep the last);
-`line_at` finds the line of a validation error's location. The study design loader
-(`load_yaml_model`) and the questionnaire instrument loader both use them.
+`read_yaml` turns YAML syntax errors into a `YamlError` with the file and line; `line_at` finds the
+line of a validation error's location. The study design loader (`load_yaml_model`) and the
+questionnaire instrument loader (`questionnaire.definitions`) both use them.
 """
 
 from __future__ import annotations
@@ -84,6 +85,19 @@ def parse_yaml_with_lines(text: str) -> Any:
         loader.dispose()
 
 
+def read_yaml(text: str, *, filename: str = "<yaml>") -> Any:
+    """`parse_yaml_with_lines`, with a syntax error or a duplicate key raised as a YamlError naming the
+    file and the line: the one YAML error path of study designs and questionnaire instruments."""
+    try:
+        return parse_yaml_with_lines(text)
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        detail = " ".join(part for part in (exc.context, exc.problem) if part) or str(exc)
+        raise YamlError(filename, mark.line + 1 if mark else None, detail) from exc
+    except yaml.YAMLError as exc:
+        raise YamlError(filename, None, str(exc)) from exc
+
+
 def line_at(data: Any, location: tuple[Any, ...]) -> int | None:
     """The line of the deepest part of `location` present in the YAML (the key's line for mappings)."""
     line = getattr(data, "line", None)
@@ -106,13 +120,7 @@ def load_yaml_model(source: str | Path, model: type[ModelT], *, filename: str | 
     else:
         text = source
     filename = filename or "<yaml>"
-    try:
-        data = parse_yaml_with_lines(text)
-    except yaml.MarkedYAMLError as exc:
-        mark = exc.problem_mark or exc.context_mark
-        raise YamlError(filename, mark.line + 1 if mark else None, str(exc.problem or exc)) from exc
-    except yaml.YAMLError as exc:
-        raise YamlError(filename, None, str(exc)) from exc
+    data = read_yaml(text, filename=filename)
     if not isinstance(data, dict):
         raise YamlError(filename, 1, "expected a mapping of fields at the top level")
     try:

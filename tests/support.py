@@ -34,6 +34,28 @@ def make_user(db: Session, username: str = "alice", role: str = "experimenter") 
     create_experimenter(db, username=username, password=PASSWORD, role=role)
 
 
+@contextmanager
+def heartbeats(ws: Any, interval_s: float = 0.1) -> Iterator[None]:
+    """The dead-man heartbeat a console page sends, on a TestClient socket from a thread: without
+    it the server stops any motion of this socket that lasts past the window (0.5 s)."""
+    stop = threading.Event()
+
+    def beat() -> None:
+        while not stop.wait(interval_s):
+            try:
+                ws.send_text('{"type":"heartbeat"}')
+            except Exception:  # the socket closed: nothing left to keep alive
+                return
+
+    thread = threading.Thread(target=beat, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join(timeout=2)
+
+
 def csrf_from(html: str) -> str:
     match = re.search(r'name="csrf-token" content="([^"]+)"', html)
     assert match, "page has no CSRF meta tag"

@@ -90,3 +90,55 @@ def test_cli_errors_are_readable(tmp_path: Path, args: list[str]) -> None:
     run(tmp_path, "db", "upgrade")
     result = run(tmp_path, *args)
     assert result.returncode != 0 and "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["verify-log", "no-such-study"],
+        ["export-events", "no-such-study", "--out", "x"],
+        ["export-gestures", "no-such-study", "x"],
+    ],
+)
+def test_a_failing_command_prints_one_line_and_exits_2(tmp_path: Path, args: list[str]) -> None:
+    # Run as `python -m study_app.cli`: the commands that live in their own modules raise the same
+    # CliError as the rest (once, two classes: export-events printed a traceback and exited 1).
+    assert run(tmp_path, "db", "upgrade").returncode == 0
+    result = run(tmp_path, *args)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("study-app:") and "no-such-study" in lines[0], result.stderr
+    assert not (tmp_path / "x").exists()
+
+
+def test_nothing_imports_the_cli_back() -> None:
+    # The domain modules never import the CLI, and `common` (the leaf) imports no other CLI module.
+    import ast
+
+    import study_app
+
+    root = Path(study_app.__file__).parent
+    offenders = []
+    for path in sorted(root.rglob("*.py")):
+        module = ".".join(path.relative_to(root.parent).with_suffix("").parts)
+        leaf = module == "study_app.cli.common"
+        if module.startswith("study_app.cli") and not leaf:
+            continue
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            names = (
+                [node.module or ""] if isinstance(node, ast.ImportFrom)
+                else [a.name for a in node.names] if isinstance(node, ast.Import) else []
+            )
+            if any(name == "study_app.cli" or name.startswith("study_app.cli.") for name in names):
+                offenders.append(f"{module} imports {names}")
+    assert offenders == []
+
+
+def test_the_cli_package_runs_as_a_module_and_lists_every_command(tmp_path: Path) -> None:
+    result = run(tmp_path, "--help")
+    assert result.returncode == 0, result.stderr
+    for command in ("serve", "db", "backup", "user", "participant", "demo", "allocation", "verify-log",
+                    "report", "export-events", "export-gestures", "robot", "analyze"):
+        assert command in result.stdout
+    wait = run(tmp_path, "robot", "check", "--help")
+    assert "minimum wait for discovery" in " ".join(wait.stdout.split())

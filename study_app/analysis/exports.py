@@ -291,6 +291,72 @@ def codebook(
     return _emit("\n".join(lines).encode("utf-8"), path)
 
 
+def export_formats(formats: Iterable[str]) -> list[str]:
+    """The formats asked for, trimmed and lower-cased, once each; ValueError naming any unknown one."""
+    chosen = list(dict.fromkeys(f.strip().lower() for f in formats if f.strip()))
+    unknown = sorted(set(chosen) - set(EXPORT_FORMATS))
+    if unknown:
+        raise ValueError(f"unknown export format(s) {unknown}; choose from {list(EXPORT_FORMATS)}")
+    return chosen
+
+
+def render_exports(
+    analysis: StudyAnalysis,
+    *,
+    formats: Iterable[str] = ("csv", "sav", "tex", "codebook"),
+    title: str = "Study report",
+    design: dict[str, Any] | None = None,
+    demographics: pd.DataFrame | None = None,
+    agreement: dict[str, Any] | None = None,
+    item_text: Mapping[str, str] | None = None,
+) -> dict[str, bytes]:
+    """Render the chosen formats in memory; returns file name -> bytes.
+
+    Formats: html, pdf (the report), csv (long.csv, wide.csv, scale_scores.csv), sav, tex,
+    codebook (codebook.md), json (the CLI contract's results.json).
+    """
+    import json
+
+    from study_app.analysis.report import render_html_report, render_pdf
+
+    formats = export_formats(formats)
+    files: dict[str, bytes] = {}
+    html: str | None = None
+    if "html" in formats or "pdf" in formats:
+        html = render_html_report(analysis, title=title, design=design, demographics=demographics,
+                                  agreement=agreement, item_labels=None)
+    if "html" in formats and html is not None:
+        files["report.html"] = html.encode("utf-8")
+    if "pdf" in formats and html is not None:
+        files["report.pdf"] = render_pdf(html)
+    if "csv" in formats:
+        files["long.csv"] = long_csv(analysis.tidy)
+        files["wide.csv"] = wide_csv(analysis.tidy, scores=analysis.scores)
+        files["scale_scores.csv"] = scale_scores_csv(analysis.scores)
+    if "sav" in formats:
+        files["study.sav"] = spss_sav(analysis.tidy, scores=analysis.scores, item_text=item_text,
+                                      value_range=analysis.value_range)
+    if "tex" in formats:
+        files["tables.tex"] = latex_tables(analysis)
+    if "codebook" in formats:
+        files["codebook.md"] = codebook(analysis, item_text=item_text, title=f"{title}: codebook")
+    if "json" in formats:
+        files["results.json"] = json.dumps(analysis.to_json_dict(), indent=2, allow_nan=False).encode("utf-8")
+    return files
+
+
+def write_files(files: Mapping[str, bytes], out_dir: str | os.PathLike[str]) -> dict[str, Path]:
+    """Write rendered files into ``out_dir`` (created if needed); returns name -> path."""
+    folder = Path(out_dir)
+    folder.mkdir(parents=True, exist_ok=True)
+    written: dict[str, Path] = {}
+    for name, data in files.items():
+        target = folder / name
+        target.write_bytes(data)
+        written[name] = target
+    return written
+
+
 def write_exports(
     analysis: StudyAnalysis,
     out_dir: str | os.PathLike[str],
@@ -302,53 +368,14 @@ def write_exports(
     agreement: dict[str, Any] | None = None,
     item_text: Mapping[str, str] | None = None,
 ) -> dict[str, Path]:
-    """Write the chosen formats into ``out_dir`` (created if needed); returns name -> path.
-
-    Formats: html, pdf (the report), csv (long.csv, wide.csv, scale_scores.csv), sav, tex,
-    codebook (codebook.md), json (the CLI contract's results.json).
-    """
-    import json
-
-    from study_app.analysis.report import render_html_report, render_pdf
-
-    formats = [f.strip().lower() for f in formats if f.strip()]
-    unknown = sorted(set(formats) - set(EXPORT_FORMATS))
-    if unknown:
-        raise ValueError(f"unknown export format(s) {unknown}; choose from {list(EXPORT_FORMATS)}")
-    folder = Path(out_dir)
-    folder.mkdir(parents=True, exist_ok=True)
-    written: dict[str, Path] = {}
-
-    def put(name: str, data: bytes) -> None:
-        target = folder / name
-        target.write_bytes(data)
-        written[name] = target
-
-    html: str | None = None
-    if "html" in formats or "pdf" in formats:
-        html = render_html_report(analysis, title=title, design=design, demographics=demographics,
-                                  agreement=agreement, item_labels=None)
-    if "html" in formats and html is not None:
-        put("report.html", html.encode("utf-8"))
-    if "pdf" in formats and html is not None:
-        put("report.pdf", render_pdf(html))
-    if "csv" in formats:
-        put("long.csv", long_csv(analysis.tidy))
-        put("wide.csv", wide_csv(analysis.tidy, scores=analysis.scores))
-        put("scale_scores.csv", scale_scores_csv(analysis.scores))
-    if "sav" in formats:
-        put("study.sav", spss_sav(analysis.tidy, scores=analysis.scores, item_text=item_text,
-                                  value_range=analysis.value_range))
-    if "tex" in formats:
-        put("tables.tex", latex_tables(analysis))
-    if "codebook" in formats:
-        put("codebook.md", codebook(analysis, item_text=item_text, title=f"{title}: codebook"))
-    if "json" in formats:
-        put("results.json", json.dumps(analysis.to_json_dict(), indent=2, allow_nan=False).encode("utf-8"))
-    return written
+    """:func:`render_exports`, written into ``out_dir`` (created if needed); returns name -> path."""
+    files = render_exports(analysis, formats=formats, title=title, design=design, demographics=demographics,
+                           agreement=agreement, item_text=item_text)
+    return write_files(files, out_dir)
 
 
 __all__ = [
-    "EXPORT_FORMATS", "codebook", "latex_escape", "latex_table", "latex_tables", "long_csv", "scale_scores_csv",
-    "spss_sav", "wide_csv", "wide_scores_table", "wide_table", "wide_variable", "write_exports",
+    "EXPORT_FORMATS", "codebook", "export_formats", "latex_escape", "latex_table", "latex_tables", "long_csv", "scale_scores_csv",
+    "render_exports", "spss_sav", "wide_csv", "wide_scores_table", "wide_table", "wide_variable", "write_exports",
+    "write_files",
 ]

@@ -1,6 +1,7 @@
-"""The study report: one call to analyse (:func:`analyze_study`), one to render a standalone
-HTML page (:func:`render_html_report`: inline SVG figures, inline CSS, no external assets) and
-one to turn that page into a PDF (:func:`render_pdf`, WeasyPrint).
+"""The study report's rendering: an analysed study (:class:`~study_app.analysis.study.StudyAnalysis`,
+from :func:`study_app.analysis.study.analyze_study`) as one standalone HTML page
+(:func:`render_html_report`: APA tables, inline SVG figures, inline CSS from ``report_template``, no
+external assets) and that page as a PDF (:func:`render_pdf`, WeasyPrint).
 """
 
 from __future__ import annotations
@@ -26,9 +27,9 @@ from study_app.analysis.plots import (
     plot_scale_ratings,
 )
 from study_app.analysis.report_template import REPORT_TEMPLATE
-from study_app.analysis.study import StudyAnalysis, analyze_study
+from study_app.analysis.study import StudyAnalysis
 
-__all__ = ["StudyAnalysis", "analyze_study", "render_html_report", "render_pdf", "report_figures"]
+__all__ = ["render_html_report", "render_pdf", "report_figures"]
 
 _ENVIRONMENT = Environment(autoescape=True, trim_blocks=True, lstrip_blocks=True)
 _TEMPLATE = _ENVIRONMENT.from_string(REPORT_TEMPLATE)

@@ -1,4 +1,4 @@
-"""Who is asking (the login session) and may they (roles, CSRF)."""
+"""Who is asking (the login session, over HTTP or a WebSocket) and may they (roles, CSRF, origin)."""
 
 from __future__ import annotations
 
@@ -6,8 +6,10 @@ import secrets
 from collections.abc import Callable
 from typing import Annotated
 
-from fastapi import Depends, HTTPException, Request
+from fastapi import Depends, HTTPException, Request, WebSocket, WebSocketException
+from sqlalchemy.orm import Session
 
+from study_app.auth.exceptions import LoginRequired
 from study_app.auth.models import Experimenter
 from study_app.auth.service import get_experimenter
 from study_app.db import DbSession
@@ -15,10 +17,8 @@ from study_app.db import DbSession
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 CSRF_HEADER = "x-csrf-token"
 CSRF_FIELD = "csrf_token"
-
-
-class LoginRequired(Exception):
-    """Raised when a console route is asked for without a login session; pages redirect to /login."""
+# Experimenters and admins change study data (and drive the robot); analysts only read and export.
+WRITER_ROLES = ("admin", "experimenter")
 
 
 def csrf_token(request: Request) -> str:
@@ -74,7 +74,46 @@ def require_role(*roles: str) -> Callable[[Experimenter], Experimenter]:
     return check
 
 
-# Experimenters and admins change study data; analysts only read and export.
-StudyWriter = Annotated[Experimenter, Depends(require_role("admin", "experimenter"))]
+StudyWriter = Annotated[Experimenter, Depends(require_role(*WRITER_ROLES))]
 Admin = Annotated[Experimenter, Depends(require_role("admin"))]
 CsrfChecked = Depends(verify_csrf)
+
+
+# ---------------------------------------------------------------- WebSockets
+
+
+def same_origin(websocket: WebSocket) -> bool:
+    """A browser's socket must come from a page of this server (a WebSocket has no CORS of its own)."""
+    origin = websocket.headers.get("origin")
+    if origin is None:  # not a browser (tests, tools): the session cookie and CSRF token still apply
+        return True
+    return origin.split("://", 1)[-1] == websocket.headers.get("host", "")
+
+
+def websocket_user(websocket: WebSocket, db: Session, *, csrf: str | None) -> Experimenter | None:
+    """The logged-in console user opening this socket, or None: not same-origin, no login session,
+    or (unless `csrf` is None, for sockets that only receive nudges) not the session's CSRF token."""
+    if not same_origin(websocket):
+        return None
+    session = websocket.session if "session" in websocket.scope else {}
+    uid = session.get("uid")
+    user = get_experimenter(db, experimenter_id=uid) if isinstance(uid, int) else None
+    if user is None or csrf is None:
+        return user
+    expected = session.get("csrf")
+    if not expected or not secrets.compare_digest(str(expected), csrf):
+        return None
+    return user
+
+
+def current_websocket_user(websocket: WebSocket, csrf: str = "") -> Experimenter:
+    """A console socket's user (its page passes the CSRF token as `?csrf=`); closes it with 4403
+    before it is accepted otherwise. Sync: FastAPI runs it on a worker thread."""
+    with websocket.app.state.session_factory() as db:
+        user = websocket_user(websocket, db, csrf=csrf)
+    if user is None:
+        raise WebSocketException(code=4403, reason="log in to the console first")
+    return user
+
+
+WebSocketUser = Annotated[Experimenter, Depends(current_websocket_user)]

@@ -2,6 +2,10 @@ class AuthError(Exception):
     """Base of the auth package's errors."""
 
 
+class LoginRequired(Exception):
+    """Raised when a console route is asked for without a login session; pages redirect to /login."""
+
+
 class InvalidCredentials(AuthError):
     pass
 

@@ -6,5 +6,5 @@ pipeline  worker thread: latest frame -> landmarks -> GesturePredictor -> deboun
 recorder  each block's video and landmarks, with frame times on the event log's clock
 manager   the per-process live sessions (one per block), models loaded once, preview fan-out
 export    `study-app export-gestures`: recorded blocks -> a gesture_model dataset
-privacy   recordings live in the data dir only; deleting a participant's recordings
+(recordings' paths and deletion: study_app.recordings, a leaf module the studies domain uses too)
 """

@@ -1,4 +1,5 @@
-"""`study-app export-gestures STUDY OUT`: the recorded blocks of a study as a gesture_model dataset.
+"""The recorded blocks of a study as a gesture_model dataset (`study-app export-gestures STUDY OUT`,
+in study_app.cli.exports).
 
 Every wizard decision on a model suggestion that executed a command (accept, auto-accept, override)
 becomes one clip: the recorded landmarks from `pre_s` seconds before the suggestion reached the
@@ -9,7 +10,6 @@ participant code as the subject. `gesture-model train --data OUT ...` retrains o
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -18,11 +18,11 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from study_app.live import privacy
+from study_app import recordings
+from study_app.events.models import Event
 from study_app.live.recorder import Recording
 from study_app.robot.commands import COMMAND_SPECS, CommandName
 from study_app.studies.models import Participant
-from study_app.wizard.models import Event
 
 EXECUTED = ("accept", "auto_accept", "override")
 MIN_FRAMES = 3
@@ -90,7 +90,7 @@ def export_gestures(db: Session, settings: Any, *, study_slug: str, out: str | P
     participants = db.scalars(select(Participant).where(Participant.study_id == study.id,
                                                         Participant.status != DELETED).order_by(Participant.id))
     for participant in participants:
-        for stem in privacy.list_recordings(settings, study_slug=study.slug, participant_code=participant.code):
+        for stem in recordings.list_recordings(settings, study_slug=study.slug, participant_code=participant.code):
             recording = Recording.load(stem)
             decisions = list(db.scalars(select(Event).where(
                 Event.block_id == int(recording.meta["block_id"]), Event.type == "prediction.decision",
@@ -110,34 +110,3 @@ def export_gestures(db: Session, settings: Any, *, study_slug: str, out: str | P
                                    "segment": {"pre_s": pre_s, "post_s": post_s}})
     dataset.save(out)
     return dataset
-
-
-def cmd_export_gestures(args: argparse.Namespace, settings: Any = None) -> int:
-    from study_app.audit import record_audit
-    from study_app.cli import CliError, _session
-    from study_app.config import get_settings
-    from study_app.studies.exceptions import StudyError
-
-    settings = settings or get_settings()
-    with _session(settings) as db:
-        try:
-            dataset = export_gestures(db, settings, study_slug=args.study, out=args.out, pre_s=args.pre_s,
-                                      post_s=args.post_s)
-        except (ValueError, StudyError) as exc:
-            raise CliError(str(exc)) from exc
-        record_audit(db, actor="cli", action="export.gestures", details={"study": args.study, "out": str(args.out),
-                                                                        "clips": len(dataset)})
-        db.commit()
-    counts = dataset.manifest.groupby("gesture").size().to_dict() if len(dataset) else {}
-    print(f"{len(dataset)} clips from {len(dataset.subjects()) if len(dataset) else 0} participants into {args.out}"
-          f" {counts}")
-    return 0
-
-
-def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    parser = sub.add_parser("export-gestures", help="write recorded blocks as a gesture_model dataset")
-    parser.add_argument("study", help="study slug")
-    parser.add_argument("out", help="dataset folder to write (gesture-model train --data OUT)")
-    parser.add_argument("--pre-s", type=float, default=2.0, help="seconds before each suggestion (default 2)")
-    parser.add_argument("--post-s", type=float, default=0.5, help="seconds after it (default 0.5)")
-    parser.set_defaults(func=cmd_export_gestures)

@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from study_app import recordings
 from study_app.clock import monotonic_ns, utcnow
-from study_app.live import privacy
 from study_app.live.pipeline import (
     LivePipeline,
     Models,
@@ -114,6 +114,7 @@ class LiveManager:
                 "session": session.describe() if session else None,
                 "config": {"min_confidence": self.settings.live_min_confidence,
                            "hold_frames": self.settings.live_hold_frames,
+                           "dynamic_hold": self.settings.live_dynamic_hold,
                            "cooldown_s": self.settings.live_cooldown_s, "camera_fps": self.settings.camera_fps}}
 
     def video_choices(self) -> list[Path]:
@@ -157,7 +158,7 @@ class LiveManager:
         await self.stop(block_id, actor=actor)
         recorder = None
         if self.settings.live_record:
-            stem = privacy.recording_stem(self.settings, study_slug=ctx.study_slug,
+            stem = recordings.recording_stem(self.settings, study_slug=ctx.study_slug,
                                           participant_code=ctx.participant_code, period=ctx.period,
                                           block_id=block_id)
             recorder = BlockRecorder(stem, {"study": ctx.study_slug, "participant": ctx.participant_code,
@@ -166,6 +167,7 @@ class LiveManager:
                                      fps=float(self.settings.camera_fps))
         config = PipelineConfig(min_confidence=self.settings.live_min_confidence,
                                 hold_frames=self.settings.live_hold_frames,
+                                dynamic_hold=self.settings.live_dynamic_hold,
                                 cooldown_s=self.settings.live_cooldown_s)
         holder: dict[str, LiveSession] = {}
         pipeline = LivePipeline(

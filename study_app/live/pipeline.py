@@ -91,14 +91,19 @@ def load_models(static_path: Path | None, dynamic_path: Path | None) -> Models:
 
 @dataclass
 class PipelineConfig:
+    """How suggestions are debounced: the STUDY_APP_LIVE_* settings."""
+
     min_confidence: float = 0.6
     hold_frames: int = 5  # static predictions of one gesture in a row before it is suggested
     dynamic_hold: int = 1  # dynamic predictions (one per hop) in a row
     cooldown_s: float = 2.0
-    preview_fps: float = 12.0
-    preview_width: int = 480
-    jpeg_quality: int = 70
-    skeleton_fps: float = 10.0
+
+
+# What the consoles and the 3D view are sent, at most: previews (JPEG, at most this wide) and skeletons.
+PREVIEW_FPS = 12.0
+PREVIEW_WIDTH = 480
+JPEG_QUALITY = 70
+SKELETON_FPS = 10.0
 
 
 @dataclass(frozen=True)
@@ -277,7 +282,7 @@ class LivePipeline:
         now = time.monotonic()
         if self.on_preview is not None and now >= self._next_preview and (
                 self.preview_wanted is None or self.preview_wanted()):
-            self._next_preview = now + 1.0 / self.config.preview_fps
+            self._next_preview = now + 1.0 / PREVIEW_FPS
             self.on_preview({
                 "type": "frame", "seq": frame.seq, "mono_ns": frame.arrival_mono_ns,
                 "jpeg": self._preview_jpeg(frame, rgb),
@@ -286,20 +291,19 @@ class LivePipeline:
                 "dropped": self.source.slot.dropped, "processed": self.stats.processed,
             })
         if self.on_skeleton is not None and now >= self._next_skeleton:
-            self._next_skeleton = now + 1.0 / self.config.skeleton_fps
+            self._next_skeleton = now + 1.0 / SKELETON_FPS
             self.on_skeleton(pose, world)  # both None when nobody is in view
 
     def _preview_jpeg(self, frame: Frame, rgb: np.ndarray) -> bytes:
         import cv2
 
-        if frame.jpeg is not None and rgb.shape[1] <= self.config.preview_width:
+        if frame.jpeg is not None and rgb.shape[1] <= PREVIEW_WIDTH:
             return frame.jpeg
         height, width = rgb.shape[:2]
-        if width > self.config.preview_width:
-            scale = self.config.preview_width / width
-            rgb = cv2.resize(rgb, (self.config.preview_width, round(height * scale)), interpolation=cv2.INTER_AREA)
-        ok, data = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),
-                                [cv2.IMWRITE_JPEG_QUALITY, self.config.jpeg_quality])
+        if width > PREVIEW_WIDTH:
+            scale = PREVIEW_WIDTH / width
+            rgb = cv2.resize(rgb, (PREVIEW_WIDTH, round(height * scale)), interpolation=cv2.INTER_AREA)
+        ok, data = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
         return bytes(data) if ok else b""
 
 

@@ -1,6 +1,6 @@
 """Recording a block: its video (OpenCV VideoWriter, Motion-JPEG AVI) and its landmarks, each frame
 with its time on the event log's clock (monotonic ns and UTC wall time), so a recording lines up with
-the block's events. Everything is written under the data dir (see privacy.recordings_root)."""
+the block's events. Everything is written under the data dir (see study_app.recordings.recordings_root)."""
 
 from __future__ import annotations
 

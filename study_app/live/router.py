@@ -5,31 +5,34 @@ from __future__ import annotations
 
 import base64
 import json
-import secrets
 import struct
-from typing import Annotated, Any
+from typing import Any
 
-from fastapi import APIRouter, Form, HTTPException, Request, WebSocket
+from fastapi import APIRouter, HTTPException, Request, WebSocket
 from fastapi.responses import FileResponse, JSONResponse, RedirectResponse, Response
 from pydantic import BaseModel, Field
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 from starlette.websockets import WebSocketDisconnect
 
-from study_app.auth.dependencies import Admin, CsrfChecked, CurrentExperimenter, StudyWriter
-from study_app.auth.service import get_experimenter
+from study_app import recordings
+from study_app.auth.dependencies import (
+    Admin,
+    CsrfChecked,
+    CurrentExperimenter,
+    StudyWriter,
+    WebSocketUser,
+    same_origin,
+)
 from study_app.db import DbSession
-from study_app.live import privacy
+from study_app.devices import service as pairing
 from study_app.live.manager import LiveManager
-from study_app.questionnaire import pairing
-from study_app.questionnaire.exceptions import PairingError
 from study_app.studies import service as studies
 from study_app.templating import render
 from study_app.wizard.exceptions import WizardError
 
 router = APIRouter()
 CAMERA_COOKIE = "study_camera"
-WRITER_ROLES = ("admin", "experimenter")
 MAX_FRAME_BYTES = 2_000_000
 
 
@@ -79,25 +82,9 @@ async def stop_camera(request: Request, user: StudyWriter, block_id: int) -> Res
     return JSONResponse(manager.status(block_id))
 
 
-def _session_user(websocket: WebSocket, db: Session) -> Any:
-    uid = websocket.session.get("uid") if "session" in websocket.scope else None
-    return get_experimenter(db, experimenter_id=uid) if isinstance(uid, int) else None
-
-
-def _same_origin(websocket: WebSocket) -> bool:
-    origin = websocket.headers.get("origin")
-    return origin is None or origin.split("://", 1)[-1] == websocket.headers.get("host", "")
-
-
 @router.websocket("/ws/live/blocks/{block_id}")
-async def preview_socket(websocket: WebSocket, block_id: int, csrf: str = "") -> None:
+async def preview_socket(websocket: WebSocket, user: WebSocketUser, block_id: int) -> None:
     """The console's camera view: JSON messages `status` and `frame` (JPEG as base64, pose landmarks)."""
-    with websocket.app.state.session_factory() as db:
-        user = _session_user(websocket, db)
-    expected = websocket.session.get("csrf") if "session" in websocket.scope else None
-    if user is None or not expected or not secrets.compare_digest(str(expected), csrf) or not _same_origin(websocket):
-        await websocket.close(code=4403, reason="log in to the console first")
-        return
     await websocket.accept()
     manager = _live(websocket)
     async with manager.watch(block_id) as viewer:
@@ -161,7 +148,7 @@ async def camera_socket(websocket: WebSocket) -> None:
     with websocket.app.state.session_factory() as db:
         device = _camera_device(db, token)
         participant_id = device.participant_id if device is not None and device.paired_at is not None else None
-    if participant_id is None or not _same_origin(websocket):
+    if participant_id is None or not same_origin(websocket):
         await websocket.close(code=4403, reason="this camera is not paired")
         return
     await websocket.accept()
@@ -192,27 +179,6 @@ async def camera_socket(websocket: WebSocket) -> None:
         pass
 
 
-@router.post("/studies/{slug}/participants/{code}/camera", dependencies=[CsrfChecked])
-def pair_camera(
-    request: Request, db: DbSession, user: StudyWriter, slug: str, code: str,
-    pairing_code: Annotated[str, Form()], back: Annotated[str, Form()] = "",
-) -> Response:
-    """Pair the camera page that shows `pairing_code` to this participant."""
-    from urllib.parse import quote
-
-    study = studies.get_study(db, slug=slug)
-    participant = studies.get_participant(db, study=study, code=code)
-    target = back if back.startswith("/studies/") else f"/studies/{slug}/participants/{code}"
-    try:
-        pairing.pair_to_participant(db, kind="camera", code=pairing_code, study=study, participant=participant,
-                                    actor=user.username, experimenter_id=user.id)
-    except PairingError as exc:
-        db.rollback()
-        return RedirectResponse(f"{target}?camera_error={quote(str(exc)[:300])}", status_code=303)
-    db.commit()
-    return RedirectResponse(f"{target}?camera_paired=1", status_code=303)
-
-
 # ---------------------------------------------------------------- recordings
 
 
@@ -221,7 +187,7 @@ def recordings_page(request: Request, db: DbSession, user: CurrentExperimenter, 
     study = studies.get_study(db, slug=slug)
     participant = studies.get_participant(db, study=study, code=code)
     settings = request.app.state.settings
-    stems = privacy.list_recordings(settings, study_slug=study.slug, participant_code=participant.code)
+    stems = recordings.list_recordings(settings, study_slug=study.slug, participant_code=participant.code)
     items = [{"name": s.name, **json.loads(s.with_suffix(".json").read_text())} for s in stems]
     return render(request, "live/recordings.html", study=study, participant=participant, recordings=items)
 
@@ -230,7 +196,7 @@ def _recording_stem(request: Request, db: Session, slug: str, code: str, name: s
     study = studies.get_study(db, slug=slug)
     participant = studies.get_participant(db, study=study, code=code)
     settings = request.app.state.settings
-    for stem in privacy.list_recordings(settings, study_slug=study.slug, participant_code=participant.code):
+    for stem in recordings.list_recordings(settings, study_slug=study.slug, participant_code=participant.code):
         if stem.name == name:
             return stem
     raise HTTPException(404, f"No recording {name!r} for {participant.code}.")
@@ -240,9 +206,9 @@ def _recording_stem(request: Request, db: Session, slug: str, code: str, name: s
 async def recording_data(request: Request, db: DbSession, user: CurrentExperimenter, slug: str, code: str,
                          name: str) -> Response:
     """A recording's frame times and landmarks, and the block's events over the same span: for replay."""
+    from study_app.events.bus import event_message
     from study_app.live.recorder import Recording
     from study_app.wizard import service
-    from study_app.wizard.bus import event_message
 
     stem = _recording_stem(request, db, slug, code, name)
     recording = await run_in_threadpool(Recording.load, stem)
@@ -296,7 +262,7 @@ def delete_recordings(request: Request, db: DbSession, user: Admin, slug: str, c
     for block in participant.blocks:  # a recording being written would come back
         if block.id in manager.sessions:
             raise HTTPException(409, "Stop the camera of this participant's block first.")
-    count = privacy.delete_participant_recordings(db, request.app.state.settings, study=study,
+    count = recordings.delete_participant_recordings(db, request.app.state.settings, study=study,
                                                   participant=participant, actor=user.username,
                                                   experimenter_id=user.id)
     db.commit()

@@ -1,22 +1,10 @@
-"""Errors of the tablet flow and of device pairing; each message says what to do next."""
+"""Errors of the tablet flow; each message says what to do next (pairing errors: study_app.devices)."""
 
 from __future__ import annotations
 
 
 class QuestionnaireError(ValueError):
     """A questionnaire request that cannot be carried out (answered 400 unless a subclass says otherwise)."""
-
-
-class PairingError(QuestionnaireError):
-    """Base of the pairing errors (pairing.py)."""
-
-
-class PairingCodeInvalid(PairingError):
-    """No open pairing has this code: it was mistyped, has expired or was used already."""
-
-
-class DeviceNotPaired(PairingError):
-    """The device token is unknown, revoked, or not paired (yet) to a participant."""
 
 
 class ResponseNotFound(QuestionnaireError):
@@ -29,3 +17,11 @@ class ResponseClosed(QuestionnaireError):
 
 class QuestionnaireConflict(QuestionnaireError):
     """The console asked for something the study design does not allow (e.g. an unknown block)."""
+
+
+class SubmissionMissingAnswers(QuestionnaireConflict):
+    """A submission without every required answer (answered 422 with the missing item keys)."""
+
+    def __init__(self, missing: list[str]) -> None:
+        super().__init__(f"Required questions are not answered: {', '.join(missing)}.")
+        self.missing = missing

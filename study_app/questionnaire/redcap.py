@@ -19,7 +19,8 @@ import io
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 
-from study_app.questionnaire.definitions import POINT_TYPES, Instrument, Item
+from study_app.questionnaire.definitions import Instrument, Item
+from study_app.questionnaire.rules import POINT_TYPES
 
 REDCAP_COLUMNS: tuple[str, ...] = (
     "Variable / Field Name",

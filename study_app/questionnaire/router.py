@@ -25,20 +25,20 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
-from study_app.auth.dependencies import CsrfChecked, CurrentExperimenter, StudyWriter
-from study_app.auth.service import get_experimenter
+from study_app.auth.dependencies import CsrfChecked, CurrentExperimenter, StudyWriter, websocket_user
 from study_app.config import Settings
 from study_app.db import DbSession
-from study_app.questionnaire import pairing as pairing_service
+from study_app.devices import service as pairing_service
+from study_app.devices.exceptions import DeviceError, DeviceNotPaired
+from study_app.devices.models import DevicePairing
 from study_app.questionnaire import service
 from study_app.questionnaire.exceptions import (
-    DeviceNotPaired,
     QuestionnaireError,
     ResponseClosed,
     ResponseNotFound,
+    SubmissionMissingAnswers,
 )
 from study_app.questionnaire.library import get_instrument
-from study_app.questionnaire.models import DevicePairing
 from study_app.questionnaire.push import console_hub_of, hub_of
 from study_app.questionnaire.schemas import AnswerIn, SubmitIn
 from study_app.questionnaire.validation import AnswerInvalid
@@ -80,13 +80,9 @@ def _set_token_cookie(request: Request, response: Response, token: str) -> None:
 @router.get("/t")
 def tablet_page(request: Request, db: DbSession, layout: str | None = None) -> Response:
     settings = _settings(request)
-    device = pairing_service.resolve_token(db, request.cookies.get(TABLET_COOKIE), kind=service.TABLET)
-    new_token = None
-    if device is None:
-        pairing_service.purge_stale(db)
-        created = pairing_service.create_pairing(db, kind=service.TABLET, ttl_s=settings.pairing_code_ttl_s)
-        db.commit()
-        device, new_token = created.pairing, created.token
+    device, new_token = pairing_service.device_for_page(
+        db, request.cookies.get(TABLET_COOKIE), kind=service.TABLET, ttl_s=settings.pairing_code_ttl_s
+    )
     state = service.tablet_state(db, device=device, ttl_s=settings.pairing_code_ttl_s)
     if layout not in ("list", "paged"):
         layout = settings.tablet_layout
@@ -112,7 +108,7 @@ def tablet_page(request: Request, db: DbSession, layout: str | None = None) -> R
 def _tablet_error(exc: Exception) -> JSONResponse:
     if isinstance(exc, AnswerInvalid):
         return JSONResponse({"detail": str(exc), "item": exc.item_key, "reason": exc.reason}, status_code=422)
-    if isinstance(exc, service.SubmissionMissingAnswers):
+    if isinstance(exc, SubmissionMissingAnswers):
         return JSONResponse({"detail": str(exc), "missing": exc.missing}, status_code=422)
     if isinstance(exc, DeviceNotPaired):
         return JSONResponse({"detail": str(exc)}, status_code=401)
@@ -145,7 +141,7 @@ def put_answer(request: Request, db: DbSession, response_id: int, item_key: str,
         answer = service.record_answer(
             db, device=device, response_id=response_id, item_key=item_key, given=body
         )
-    except (QuestionnaireError, AnswerInvalid) as exc:  # AnswerInvalid is not a QuestionnaireError
+    except (QuestionnaireError, DeviceError, AnswerInvalid) as exc:  # AnswerInvalid is neither
         db.rollback()
         return _tablet_error(exc)
     console_hub_of(request.app).notify(device.participant_id or 0, "answer")
@@ -159,7 +155,7 @@ def submit(request: Request, db: DbSession, response_id: int, body: SubmitIn) ->
         result = service.submit_response(
             db, device=device, response_id=response_id, submission_id=body.submission_id, answers=body.answers
         )
-    except (QuestionnaireError, AnswerInvalid) as exc:
+    except (QuestionnaireError, DeviceError, AnswerInvalid) as exc:
         db.rollback()
         return _tablet_error(exc)
     console_hub_of(request.app).notify(device.participant_id or 0, "submitted")
@@ -204,12 +200,8 @@ async def tablet_socket(websocket: WebSocket) -> None:
 
 def _watcher_participant(websocket: WebSocket, slug: str, code: str) -> int | None:
     """The participant a logged-in console page may watch (any role may read), else None."""
-    uid = websocket.session.get("uid") if "session" in websocket.scope else None
-    origin, host = websocket.headers.get("origin"), websocket.headers.get("host", "")
-    if not isinstance(uid, int) or (origin is not None and origin.split("://", 1)[-1] != host):
-        return None
     with websocket.app.state.session_factory() as db:
-        if get_experimenter(db, experimenter_id=uid) is None:
+        if websocket_user(websocket, db, csrf=None) is None:  # it only receives nudges: no CSRF token
             return None
         participant = db.scalar(
             select(Participant).join(Study).where(Study.slug == slug, Participant.code == code)
@@ -317,15 +309,16 @@ def pair(
 ) -> Response:
     study, participant = _participant(db, slug, code)
     try:
-        device = service.pair_tablet(
+        device = pairing_service.pair_to_participant(
             db,
+            kind=service.TABLET,
+            code=pairing_code,
             study=study,
             participant=participant,
-            code=pairing_code,
             actor=user.username,
             experimenter_id=user.id,
         )
-    except QuestionnaireError as exc:
+    except DeviceError as exc:
         db.rollback()
         return _console_page(request, db, study, participant, error=str(exc))
     hub_of(request.app).notify(device.id, "paired")
@@ -338,8 +331,9 @@ def pair(
 @router.post("/studies/{slug}/participants/{code}/tablet/unpair", dependencies=[CsrfChecked])
 def unpair(request: Request, db: DbSession, user: StudyWriter, slug: str, code: str) -> Response:
     study, participant = _participant(db, slug, code)
-    device = service.unpair_tablet(
-        db, study=study, participant=participant, actor=user.username, experimenter_id=user.id
+    device = pairing_service.unpair_participant(
+        db, kind=service.TABLET, study=study, participant=participant, actor=user.username,
+        experimenter_id=user.id,
     )
     if device is not None:
         hub_of(request.app).notify(device.id, "revoked")
@@ -426,10 +420,11 @@ def pair_from_qr(
     study = studies.get_study(db, slug=participant.study.slug)
     participant = studies.get_participant(db, study=study, code=participant.code)
     try:
-        device = service.pair_tablet(
-            db, study=study, participant=participant, code=code, actor=user.username, experimenter_id=user.id
+        device = pairing_service.pair_to_participant(
+            db, kind=service.TABLET, code=code, study=study, participant=participant, actor=user.username,
+            experimenter_id=user.id,
         )
-    except QuestionnaireError as exc:
+    except DeviceError as exc:
         db.rollback()
         return render(
             request,

@@ -1,7 +1,7 @@
-"""The tablet flow: pairing a tablet to a participant, opening questionnaires, saving answers, submitting.
+"""The tablet flow: opening questionnaires, saving answers, submitting (pairing is study_app.devices).
 
-Keyword-only functions taking a DB session. Console actions (pair, unpair, open) commit together with
-their audit row; questionnaire openings and submissions are events in the study's log. Tablet actions
+Keyword-only functions taking a DB session. Console actions (open) commit together with their audit
+row; questionnaire openings and submissions are events in the study's log. Tablet actions
 authorise from the DevicePairing alone: a response is reachable only through the participant the
 tablet is paired to.
 """
@@ -19,19 +19,21 @@ from sqlalchemy.orm import Session
 
 from study_app.audit import record_audit
 from study_app.clock import utcnow
-from study_app.questionnaire import pairing as pairing_service
+from study_app.devices import service as pairing_service
+from study_app.devices.models import DevicePairing
+from study_app.events.log import append_event
 from study_app.questionnaire.definitions import Instrument
 from study_app.questionnaire.exceptions import (
     QuestionnaireConflict,
     ResponseClosed,
     ResponseNotFound,
+    SubmissionMissingAnswers,
 )
 from study_app.questionnaire.library import get_instrument
-from study_app.questionnaire.models import Answer, DevicePairing, Response
+from study_app.questionnaire.models import Answer, Response
 from study_app.questionnaire.schemas import AnswerIn, instrument_view
 from study_app.questionnaire.validation import AnswerInvalid, validate_answer, validate_complete
 from study_app.studies.models import Block, Participant, Study
-from study_app.wizard.eventlog import append_event
 
 TABLET = "tablet"
 END_MOMENT = "end"
@@ -104,76 +106,7 @@ def language_for(instrument: Instrument, wanted: str | None) -> str:
 
 def tablet_of(db: Session, *, participant: Participant) -> DevicePairing | None:
     """The participant's live paired tablet, if any."""
-    return db.scalar(
-        select(DevicePairing)
-        .where(
-            DevicePairing.kind == TABLET,
-            DevicePairing.participant_id == participant.id,
-            DevicePairing.revoked_at.is_(None),
-            DevicePairing.paired_at.is_not(None),
-        )
-        .order_by(DevicePairing.paired_at.desc())
-        .limit(1)
-    )
-
-
-def pair_tablet(
-    db: Session,
-    *,
-    study: Study,
-    participant: Participant,
-    code: str,
-    actor: str,
-    experimenter_id: int | None = None,
-) -> DevicePairing:
-    """Pair the tablet showing `code` to the participant (a tablet paired to them before is revoked)."""
-    device = pairing_service.pair_to_participant(
-        db,
-        kind=TABLET,
-        code=code,
-        study=study,
-        participant=participant,
-        actor=actor,
-        experimenter_id=experimenter_id,
-    )
-    append_event(
-        db,
-        study_id=study.id,
-        type="device.paired",
-        actor=actor,
-        participant_id=participant.id,
-        payload={"kind": TABLET, "device_id": device.id},
-    )
-    db.commit()
-    return device
-
-
-def unpair_tablet(
-    db: Session, *, study: Study, participant: Participant, actor: str, experimenter_id: int | None = None
-) -> DevicePairing | None:
-    device = tablet_of(db, participant=participant)
-    if device is None:
-        return None
-    pairing_service.revoke(db, device)
-    record_audit(
-        db,
-        actor=actor,
-        experimenter_id=experimenter_id,
-        action="tablet.unpair",
-        study_id=study.id,
-        target=f"participant:{participant.code}",
-        details={"device_id": device.id},
-    )
-    append_event(
-        db,
-        study_id=study.id,
-        type="device.revoked",
-        actor=actor,
-        participant_id=participant.id,
-        payload={"kind": TABLET, "device_id": device.id},
-    )
-    db.commit()
-    return device
+    return pairing_service.device_of(db, kind=TABLET, participant=participant)
 
 
 @dataclass(frozen=True)
@@ -434,12 +367,6 @@ class Submitted:
     first_time: bool  # False when this was a resend of a submission already stored
 
 
-class SubmissionMissingAnswers(QuestionnaireConflict):
-    def __init__(self, missing: list[str]) -> None:
-        super().__init__(f"Required questions are not answered: {', '.join(missing)}.")
-        self.missing = missing
-
-
 def submit_response(
     db: Session,
     *,
@@ -528,7 +455,6 @@ __all__ = [
     "END_MOMENT",
     "AnswerInvalid",
     "Opened",
-    "SubmissionMissingAnswers",
     "Submitted",
     "block_moment",
     "language_for",
@@ -536,12 +462,10 @@ __all__ = [
     "instruments_for_moment",
     "moment_label",
     "open_questionnaires",
-    "pair_tablet",
     "record_answer",
     "responses_of",
     "submit_response",
     "tablet_of",
     "tablet_response",
     "tablet_state",
-    "unpair_tablet",
 ]

@@ -10,7 +10,8 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from study_app.questionnaire.definitions import POINT_TYPES, Instrument, Item
+from study_app.questionnaire.definitions import Instrument, Item
+from study_app.questionnaire.rules import POINT_TYPES
 
 # Two values closer than this fraction of a step are the same grid position (float noise from clients).
 _STEP_TOLERANCE = 1e-6

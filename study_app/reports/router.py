@@ -7,12 +7,13 @@ from study_app.audit import record_audit
 from study_app.auth.dependencies import CurrentExperimenter
 from study_app.db import DbSession
 from study_app.reports import service
+from study_app.reports.exceptions import NotEnoughData
 from study_app.studies.service import get_study
 from study_app.templating import render
 
 router = APIRouter()
 
-# Download name -> (export format, file written by write_exports, media type).
+# Download name -> (export format, file rendered in memory by render_exports, media type).
 DOWNLOADS = {
     "report.html": ("html", "report.html", "text/html; charset=utf-8"),
     "report.pdf": ("pdf", "report.pdf", "application/pdf"),
@@ -32,7 +33,7 @@ def report_page(request: Request, db: DbSession, user: CurrentExperimenter, slug
     count = service.submitted_count(db, study=study)
     try:
         report = service.build_report(db, study=study)
-    except service.NotEnoughData as exc:
+    except NotEnoughData as exc:
         return render(
             request, "reports/report.html", study=study, report_html=None, message=str(exc), count=count
         )
@@ -59,7 +60,7 @@ def download(db: DbSession, user: CurrentExperimenter, slug: str, name: str) -> 
     export_format, file_name, media_type = DOWNLOADS[name]
     try:
         data = service.build_report(db, study=study).file(export_format, file_name)
-    except service.NotEnoughData as exc:
+    except NotEnoughData as exc:
         raise HTTPException(409, str(exc)) from exc
     record_audit(
         db,

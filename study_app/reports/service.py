@@ -1,8 +1,8 @@
-"""From the database to the analysis: the tidy table of a study's answers, and its report."""
+"""From the database to the analysis: the tidy table of a study's answers, and its report (rendered in
+memory once per export format, served from memory; `write_report` writes it out for the CLI)."""
 
 from __future__ import annotations
 
-import tempfile
 import threading
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -16,14 +16,11 @@ from sqlalchemy.orm import Session
 from study_app.analysis.agreement import wizard_model_agreement
 from study_app.analysis.study import StudyAnalysis, analyze_study
 from study_app.analysis.tidy import TIDY_COLUMNS
+from study_app.events.models import Event
 from study_app.questionnaire.library import get_instrument
 from study_app.questionnaire.models import Answer, Response
+from study_app.reports.exceptions import NotEnoughData
 from study_app.studies.models import Block, Condition, Participant, Study
-from study_app.wizard.models import Event
-
-
-class NotEnoughData(ValueError):
-    """The study has no (or too few) submitted questionnaires to analyse."""
 
 
 def analysed_instruments(study: Study) -> list[str]:
@@ -180,29 +177,30 @@ class StudyReport:
     demographics: pd.DataFrame | None
     item_text: dict[str, str]
     agreement: dict[str, Any] | None = None
-    # Rendered files by name (report.html, long.csv, ...), made on first request.
-    files: dict[str, bytes] = field(default_factory=dict)
+    # Rendered in memory on first request, kept per format: {"csv": {"long.csv": b"...", ...}, ...}.
+    files: dict[str, dict[str, bytes]] = field(default_factory=dict)
     lock: threading.Lock = field(default_factory=threading.Lock)
 
-    def file(self, export_format: str, name: str) -> bytes:
-        """One export file; every file of that format is rendered once and kept."""
-        from study_app.analysis.exports import write_exports
+    def exports(self, export_format: str) -> dict[str, bytes]:
+        """Every file of one export format (csv gives three) by name, rendered once and kept."""
+        from study_app.analysis.exports import render_exports
 
         with self.lock:
-            if name not in self.files:
-                with tempfile.TemporaryDirectory() as folder:
-                    written = write_exports(
-                        self.analysis,
-                        folder,
-                        formats=[export_format],
-                        title=self.title,
-                        design=self.design,
-                        demographics=self.demographics,
-                        item_text=self.item_text,
-                        agreement=self.agreement,
-                    )
-                    self.files.update({key: path.read_bytes() for key, path in written.items()})
-            return self.files[name]
+            if export_format not in self.files:
+                self.files[export_format] = render_exports(
+                    self.analysis,
+                    formats=[export_format],
+                    title=self.title,
+                    design=self.design,
+                    demographics=self.demographics,
+                    item_text=self.item_text,
+                    agreement=self.agreement,
+                )
+            return self.files[export_format]
+
+    def file(self, export_format: str, name: str) -> bytes:
+        """One export file (its format rendered once and kept)."""
+        return self.exports(export_format)[name]
 
     def html(self) -> str:
         return self.file("html", "report.html").decode("utf-8")
@@ -295,16 +293,11 @@ def _design_summary(study: Study) -> dict[str, Any]:
 
 
 def write_report(db: Session, *, study: Study, out_dir: Path, formats: list[str]) -> dict[str, Path]:
-    from study_app.analysis.exports import write_exports
+    """The CLI's export: the report's in-memory files of `formats`, written into `out_dir`."""
+    from study_app.analysis.exports import export_formats, write_files
 
     report = build_report(db, study=study)
-    return write_exports(
-        report.analysis,
-        out_dir,
-        formats=formats,
-        title=report.title,
-        design=report.design,
-        demographics=report.demographics,
-        item_text=report.item_text,
-        agreement=report.agreement,
-    )
+    files: dict[str, bytes] = {}
+    for export_format in export_formats(formats):
+        files.update(report.exports(export_format))
+    return write_files(files, out_dir)

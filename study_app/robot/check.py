@@ -12,18 +12,16 @@ say what is missing, so that a lab can set the robot up before the first partici
   odometry, leaving out rosbridge's own nodes (whose endpoints are the app's, not the robot's).
 - simulated, log_only: nothing to connect to.
 
-The exit status is 0 when every required item is there, 1 when one is missing, 2 when the check
-could not run (e.g. the ros2 extra is not installed).
+The command itself (its arguments, printing and exit status: 0 ready, 1 something missing, 2 the
+check could not run) is `study_app.cli.robot`.
 """
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import contextlib
 import itertools
 import json
-import sys
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
@@ -399,7 +397,7 @@ async def check_rosbridge(options: dict[str, Any], *, discovery_s: float) -> Che
     return report
 
 
-# ---------------------------------------------------------------------------------------------- entry points
+# ---------------------------------------------------------------------------------------------- entry point
 
 
 async def check_robot(settings: Any, *, discovery_s: float = 2.0) -> CheckReport:
@@ -416,26 +414,3 @@ async def check_robot(settings: Any, *, discovery_s: float = 2.0) -> CheckReport
     report = CheckReport(kind, "no robot to connect to", connected=True)
     report.note = f"the {kind} adapter moves no real robot: nothing to check"
     return report
-
-
-def cmd_robot_check(args: argparse.Namespace) -> int:
-    from study_app.config import get_settings
-
-    try:
-        report = asyncio.run(check_robot(get_settings(), discovery_s=args.wait))
-    except (ImportError, ValueError) as exc:
-        print(f"study-app: {exc}", file=sys.stderr)
-        return 2
-    print("\n".join(report.lines()))
-    return 0 if report.ok else 1
-
-
-def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    robot = sub.add_parser("robot", help="the configured robot: check its topics")
-    robot_sub = robot.add_subparsers(dest="robot_command", required=True)
-    check = robot_sub.add_parser(
-        "check",
-        help="connect with the configured adapter, list the topics it sees and report what is missing",
-    )
-    check.add_argument("--wait", type=float, default=2.0, help="seconds to wait for discovery (default 2)")
-    check.set_defaults(func=cmd_robot_check)

@@ -8,6 +8,7 @@ from fastapi.responses import RedirectResponse, Response
 from study_app.auth.dependencies import Admin, CsrfChecked, CurrentExperimenter, StudyWriter
 from study_app.db import DbSession
 from study_app.studies import service
+from study_app.studies.dependencies import CurrentParticipant, CurrentStudy
 from study_app.studies.exceptions import ParticipantBusy, StudyError
 from study_app.templating import render
 
@@ -78,8 +79,7 @@ async def create_from_yaml(
 
 
 @router.get("/studies/{slug}")
-def study_page(request: Request, db: DbSession, user: CurrentExperimenter, slug: str) -> Response:
-    study = service.get_study(db, slug=slug)
+def study_page(request: Request, user: CurrentExperimenter, study: CurrentStudy) -> Response:
     return render(request, "studies/detail.html", study=study, balance=service.order_balance(study),
                   notice=request.session.pop("study_notice", None))
 
@@ -89,27 +89,20 @@ def register(
     request: Request,
     db: DbSession,
     user: StudyWriter,
-    slug: str,
+    study: CurrentStudy,
     code: Annotated[str, Form()] = "",
     age: Annotated[str, Form()] = "",
     gender: Annotated[str, Form()] = "",
 ) -> Response:
-    study = service.get_study(db, slug=slug)
-    demographics: dict[str, object] = {}
+    slug = study.slug
     try:
-        if age.strip():
-            if not age.strip().isdigit() or not 16 <= int(age) <= 120:
-                raise StudyError("Age must be a whole number of years between 16 and 120.")
-            demographics["age"] = int(age)
-        if gender.strip():
-            demographics["gender"] = gender.strip()[:40]
         service.register_participant(
             db,
             study=study,
             actor=user.username,
             experimenter_id=user.id,
             code=code,
-            demographics=demographics,
+            demographics=service.demographics_from_form(age=age, gender=gender),
         )
     except StudyError as exc:
         db.rollback()
@@ -127,10 +120,8 @@ def register(
 
 @router.get("/studies/{slug}/participants/{code}")
 def participant_page(
-    request: Request, db: DbSession, user: CurrentExperimenter, slug: str, code: str
+    request: Request, user: CurrentExperimenter, study: CurrentStudy, participant: CurrentParticipant
 ) -> Response:
-    study = service.get_study(db, slug=slug)
-    participant = service.get_participant(db, study=study, code=code)
     return render(request, "studies/participant.html", study=study, participant=participant)
 
 
@@ -139,12 +130,10 @@ def exclude(
     request: Request,
     db: DbSession,
     user: StudyWriter,
-    slug: str,
-    code: str,
+    study: CurrentStudy,
+    participant: CurrentParticipant,
     reason: Annotated[str, Form()] = "",
 ) -> Response:
-    study = service.get_study(db, slug=slug)
-    participant = service.get_participant(db, study=study, code=code)
     try:
         service.exclude_participant(
             db, participant=participant, reason=reason, actor=user.username, experimenter_id=user.id
@@ -158,7 +147,7 @@ def exclude(
             study=study,
             participant=participant,
         )
-    return RedirectResponse(f"/studies/{slug}/participants/{code}", status_code=303)
+    return RedirectResponse(f"/studies/{study.slug}/participants/{participant.code}", status_code=303)
 
 
 @router.post("/studies/{slug}/participants/{code}/delete", dependencies=[CsrfChecked])
@@ -166,13 +155,12 @@ def delete_participant(
     request: Request,
     db: DbSession,
     user: Admin,
-    slug: str,
-    code: str,
+    study: CurrentStudy,
+    participant: CurrentParticipant,  # unknown: 404, nothing touched
     confirm: Annotated[str, Form()] = "",
 ) -> Response:
     """Admins only, confirmed by typing the code: erase the participant's personal data (audited)."""
-    study = service.get_study(db, slug=slug)
-    participant = service.get_participant(db, study=study, code=code)  # unknown: 404, nothing touched
+    slug = study.slug
     live = getattr(request.app.state, "live", None)
     try:
         if confirm.strip() != participant.code:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import re
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
@@ -99,7 +98,3 @@ class StudyDesign(_Strict):
                     f"unknown instrument {name!r}; built-in instruments: {', '.join(sorted(known))}"
                 )
         return self
-
-
-def slugify(text: str) -> str:
-    return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")[:63]

@@ -11,15 +11,22 @@ from typing import Any
 from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session, selectinload
 
+from study_app import recordings
 from study_app.audit import record_audit
 from study_app.clock import utcnow
-from study_app.live import privacy
-from study_app.questionnaire.models import Answer, DevicePairing, Response
+from study_app.devices.models import DevicePairing
+from study_app.events.log import append_event
+from study_app.questionnaire.models import Answer, Response
 from study_app.studies import allocation
-from study_app.studies.exceptions import ParticipantBusy, ParticipantNotFound, StudyConflict, StudyNotFound
+from study_app.studies.exceptions import (
+    ParticipantBusy,
+    ParticipantNotFound,
+    StudyConflict,
+    StudyError,
+    StudyNotFound,
+)
 from study_app.studies.models import Block, Condition, Participant, Study, Trial
 from study_app.studies.schemas import StudyDesign
-from study_app.wizard.eventlog import append_event
 from study_app.yamlfile import load_yaml_model
 
 PRESETS_PACKAGE = "study_app.studies.presets"
@@ -153,6 +160,18 @@ def _ensure_allocation_table(db: Session, study: Study, needed_slots: int, actor
 def _next_code(study: Study, prefix: str) -> str:
     numbers = [int(m.group(1)) for p in study.participants if (m := re.fullmatch(rf"{prefix}(\d+)", p.code))]
     return f"{prefix}{(max(numbers, default=0) + 1):02d}"
+
+
+def demographics_from_form(*, age: str = "", gender: str = "") -> dict[str, Any]:
+    """The registration form's optional demographics; StudyError for an impossible age."""
+    demographics: dict[str, Any] = {}
+    if age.strip():
+        if not age.strip().isdigit() or not 16 <= int(age) <= 120:
+            raise StudyError("Age must be a whole number of years between 16 and 120.")
+        demographics["age"] = int(age)
+    if gender.strip():
+        demographics["gender"] = gender.strip()[:40]
+    return demographics
 
 
 def register_participant(
@@ -301,7 +320,7 @@ def delete_participant(
     participant.status = DELETED
     db.flush()
     # Files last: if anything above fails nothing is lost, and a failed commit can simply be retried.
-    counts["recording_files"] = privacy.delete_participant_recordings(
+    counts["recording_files"] = recordings.delete_participant_recordings(
         db, settings, study=study, participant=participant, actor=actor, experimenter_id=experimenter_id
     )
     record_audit(

@@ -7,6 +7,10 @@ class WizardError(ValueError):
     """A console request that cannot be carried out; answered as an error message, never a crash."""
 
 
+class BlockNotFound(WizardError):
+    """No block has this id (or this participant has no block of this period)."""
+
+
 class BlockNotRunning(WizardError):
     """A command or trial action for a block that is not running (pending or completed)."""
 

@@ -1,7 +1,7 @@
 """Block timelines out of the event log: one JSONL (every event, whole) and one CSV (one row per
 event, the command timeline flattened into columns) per block of a participant.
 
-    study-app export-events paper --participant P07 --out exports/
+    study-app export-events paper --participant P07 --out exports/   (study_app.cli.exports)
 
 Times: `wall_time` is UTC; `t_s` is seconds since the block started on the monotonic clock, so
 durations and idle times between commands compare across blocks and conditions.
@@ -9,7 +9,6 @@ durations and idle times between commands compare across blocks and conditions.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 from pathlib import Path
@@ -18,9 +17,9 @@ from typing import Any
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from study_app.events.bus import event_message
+from study_app.events.models import Event
 from study_app.studies.models import Block, Participant, Study
-from study_app.wizard.bus import event_message
-from study_app.wizard.models import Event
 
 STAMPS = ("issued", "dispatched", "acknowledged", "completed")
 CSV_COLUMNS = [
@@ -89,41 +88,3 @@ def export_events(db: Session, *, study: Study, participant: Participant, out_di
                 writer.writerow({**context, **_flat(event, started, trials)})
         written += [jsonl, table]
     return written
-
-
-# ---------------------------------------------------------------- CLI
-
-
-def cmd_export_events(args: argparse.Namespace, settings: Any = None) -> int:
-    from study_app.audit import record_audit
-    from study_app.cli import CliError, _session
-    from study_app.config import get_settings
-    from study_app.studies.service import DELETED, get_participant, get_study
-
-    out = Path(args.out)
-    with _session(settings or get_settings()) as db:
-        try:
-            study = get_study(db, slug=args.study)
-            # A deleted participant (consent withdrawn) is left out, as in every report and export.
-            codes = args.participant or [p.code for p in study.participants if p.status != DELETED]
-            participants = [get_participant(db, study=study, code=code) for code in codes]
-        except ValueError as exc:
-            raise CliError(str(exc)) from exc
-        deleted = [p.code for p in participants if p.status == DELETED]
-        if deleted:
-            raise CliError(f"Participant {deleted[0]} was deleted (consent withdrawn): their events are not exported.")
-        for participant in participants:
-            for path in export_events(db, study=study, participant=participant, out_dir=out):
-                print(path)
-        record_audit(db, actor="cli", action="export.events", study_id=study.id,
-                     details={"participants": codes, "out": str(out)})
-        db.commit()
-    return 0
-
-
-def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    parser = sub.add_parser("export-events", help="write block timelines (JSONL and CSV) from the event log")
-    parser.add_argument("study", help="study slug")
-    parser.add_argument("--participant", action="append", help="participant code (repeatable; default: all)")
-    parser.add_argument("--out", required=True, help="folder to write into")
-    parser.set_defaults(func=cmd_export_events)

@@ -1,22 +1,26 @@
-"""Wizard console pages, the console and remote sockets, the prediction API and remote pairing.
+"""Wizard console pages, the console and remote sockets, the prediction API (remote pairing: devices).
 
 Thin: the database work is in `service`, the command path in `runtime.WizardRuntime`.
 """
 
 from __future__ import annotations
 
-import secrets
-from typing import Annotated, Any
+from typing import Any
 
-from fastapi import APIRouter, Form, HTTPException, Request, WebSocket
-from fastapi.responses import JSONResponse, RedirectResponse, Response
+from fastapi import APIRouter, HTTPException, Request, WebSocket
+from fastapi.responses import JSONResponse, Response
 from sqlalchemy.orm import Session
 
-from study_app.auth.dependencies import CsrfChecked, CurrentExperimenter, StudyWriter
-from study_app.auth.service import get_experimenter
+from study_app.auth.dependencies import (
+    WRITER_ROLES,
+    CsrfChecked,
+    CurrentExperimenter,
+    StudyWriter,
+    WebSocketUser,
+    same_origin,
+)
 from study_app.db import DbSession
-from study_app.questionnaire import pairing
-from study_app.questionnaire.exceptions import PairingError
+from study_app.devices import service as pairing
 from study_app.studies import service as studies
 from study_app.templating import render
 from study_app.wizard import service
@@ -27,7 +31,6 @@ from study_app.wizard.schemas import PredictionIn
 
 router = APIRouter()
 REMOTE_COOKIE = "study_remote"
-WRITER_ROLES = ("admin", "experimenter")
 
 
 def _runtime(request: Request | WebSocket) -> WizardRuntime:
@@ -73,7 +76,7 @@ async def block_state(request: Request, user: CurrentExperimenter, block_id: int
 
 @router.get("/api/blocks/{block_id}/events")
 def block_events(db: DbSession, user: CurrentExperimenter, block_id: int, after: int = 0) -> Response:
-    from study_app.wizard.bus import event_message
+    from study_app.events.bus import event_message
 
     return JSONResponse([event_message(e) for e in service.block_events(db, block_id=block_id, after_seq=after)])
 
@@ -88,57 +91,12 @@ async def post_prediction(request: Request, user: StudyWriter, block_id: int, pr
     return JSONResponse(result, status_code=201)
 
 
-@router.post("/studies/{slug}/participants/{code}/remote", dependencies=[CsrfChecked])
-def pair_remote(
-    request: Request, db: DbSession, user: StudyWriter, slug: str, code: str,
-    pairing_code: Annotated[str, Form()], back: Annotated[str, Form()] = "",
-) -> Response:
-    """Pair the remote-controller page that shows `pairing_code` to this participant."""
-    study = studies.get_study(db, slug=slug)
-    participant = studies.get_participant(db, study=study, code=code)
-    target = back if back.startswith("/studies/") else f"/studies/{slug}/participants/{code}"
-    try:
-        pairing.pair_to_participant(db, kind="remote", code=pairing_code, study=study, participant=participant,
-                                    actor=user.username, experimenter_id=user.id)
-    except PairingError as exc:
-        db.rollback()
-        return RedirectResponse(f"{target}?remote_error={_quote(str(exc))}", status_code=303)
-    db.commit()
-    return RedirectResponse(f"{target}?remote_paired=1", status_code=303)
-
-
-def _quote(text: str) -> str:
-    from urllib.parse import quote
-
-    return quote(text[:300])
-
-
 # ---------------------------------------------------------------- console socket
 
 
-def _session_user(websocket: WebSocket, db: Session) -> Any:
-    uid = websocket.session.get("uid") if "session" in websocket.scope else None
-    return get_experimenter(db, experimenter_id=uid) if isinstance(uid, int) else None
-
-
-def _same_origin(websocket: WebSocket) -> bool:
-    origin = websocket.headers.get("origin")
-    if origin is None:  # not a browser (tests, tools): the session cookie and CSRF token still apply
-        return True
-    host = websocket.headers.get("host", "")
-    return origin.split("://", 1)[-1] == host
-
-
 @router.websocket("/ws/blocks/{block_id}")
-async def console_socket(websocket: WebSocket, block_id: int, csrf: str = "", observe: bool = False) -> None:
+async def console_socket(websocket: WebSocket, user: WebSocketUser, block_id: int, observe: bool = False) -> None:
     runtime = _runtime(websocket)
-    with websocket.app.state.session_factory() as db:
-        user = _session_user(websocket, db)
-        expected = websocket.session.get("csrf") if "session" in websocket.scope else None
-    if user is None or not expected or not secrets.compare_digest(str(expected), csrf) \
-            or not _same_origin(websocket):
-        await websocket.close(code=4403, reason="log in to the console first")
-        return
     try:
         await runtime.context(block_id, refresh=True)
     except WizardError:
@@ -190,7 +148,7 @@ async def remote_socket(websocket: WebSocket) -> None:
         block_id = None
         if device is not None and device.paired_at is not None and device.participant_id is not None:
             block_id = service.remote_block_for(db, participant_id=device.participant_id)
-    if device is None or device.paired_at is None or not _same_origin(websocket):
+    if device is None or device.paired_at is None or not same_origin(websocket):
         await websocket.close(code=4403, reason="this remote is not paired")
         return
     if block_id is None:

@@ -32,6 +32,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from starlette.websockets import WebSocket
 
 from study_app.clock import monotonic_ns
+from study_app.events.bus import EventBus
 from study_app.robot.base import RobotAdapter, RobotState
 from study_app.robot.commands import (
     COMMAND_SPECS,
@@ -42,7 +43,6 @@ from study_app.robot.commands import (
     parse_command,
 )
 from study_app.wizard import service
-from study_app.wizard.bus import EventBus
 from study_app.wizard.exceptions import BadMessage, NotAllowed, PredictionNotFound, WizardError
 from study_app.wizard.hub import Connection, Hub, Role
 from study_app.wizard.schemas import (
@@ -582,7 +582,7 @@ def _last_pose(session_factory: sessionmaker[Session]) -> dict[str, float]:
     from the same pose; a real robot keeps its own)."""
     from sqlalchemy import select
 
-    from study_app.wizard.models import Event
+    from study_app.events.models import Event
 
     with session_factory() as db:
         payload = db.scalar(select(Event.payload).where(Event.type == "command.result")
@@ -600,7 +600,7 @@ def _event_log(settings: Any) -> Any:
     url = settings.resolved_database_url()
     if not url.startswith("sqlite") or settings.event_log_sqlite_synchronous == "full":
         return None
-    from study_app.wizard.sqlite_log import SqliteEventLog
+    from study_app.events.sqlite_log import SqliteEventLog
 
     event_log = SqliteEventLog(url)
     event_log.start()

@@ -14,17 +14,13 @@ from sqlalchemy.orm import Session, selectinload
 
 from study_app.audit import record_audit
 from study_app.clock import utcnow
-from study_app.questionnaire.models import DevicePairing
+from study_app.devices.models import DevicePairing
+from study_app.events.log import append_event
+from study_app.events.models import Event
 from study_app.robot.commands import CommandDefaults
 from study_app.studies.models import Block, Participant, Study, Trial
 from study_app.wizard import trials as sm
-from study_app.wizard.eventlog import append_event
-from study_app.wizard.exceptions import RobotBusy, TrialStateError, WizardError
-from study_app.wizard.models import Event
-
-
-class BlockNotFound(WizardError):
-    pass
+from study_app.wizard.exceptions import BlockNotFound, RobotBusy, TrialStateError, WizardError
 
 
 @dataclass(frozen=True)

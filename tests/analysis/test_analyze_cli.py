@@ -1,4 +1,4 @@
-"""`study-app analyze`: the CLI contract, through the project's CLI and this package's own parser."""
+"""`study-app analyze`: the CLI contract, through the project's CLI (study_app.cli.analysis)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,6 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from study_app.analysis import cli as analysis_cli
 from study_app.analysis.simulate import simulate_study
 
 
@@ -44,8 +43,8 @@ def test_analyze_writes_the_contract_to_stdout(data_csv: Path, capsys: pytest.Ca
 
 def test_analyze_to_a_file_with_holm_and_an_html_report(data_csv: Path, tmp_path: Path) -> None:
     out, html = tmp_path / "out.json", tmp_path / "report.html"
-    code = analysis_cli.main(["analyze", str(data_csv), *ARGS, "--padjust", "holm", "--json", str(out),
-                              "--html", str(html)])
+    code = run_project_cli(["analyze", str(data_csv), *ARGS, "--padjust", "holm", "--json", str(out),
+                           "--html", str(html)])
     assert code == 0
     result = json.loads(out.read_text())
     assert result["family"]["padjust"] == "holm"

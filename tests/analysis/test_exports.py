@@ -20,8 +20,8 @@ from study_app.analysis.exports import (
     wide_table,
     write_exports,
 )
-from study_app.analysis.report import StudyAnalysis, analyze_study
 from study_app.analysis.simulate import PAPER_ITEM_TEXT, simulate_study
+from study_app.analysis.study import StudyAnalysis, analyze_study
 
 
 @pytest.fixture(scope="module")

@@ -16,8 +16,8 @@ from study_app.analysis.plots import (
     plot_order_interaction,
     plot_scale_ratings,
 )
-from study_app.analysis.report import StudyAnalysis, analyze_study
 from study_app.analysis.simulate import simulate_study
+from study_app.analysis.study import StudyAnalysis, analyze_study
 
 
 @pytest.fixture(scope="module")

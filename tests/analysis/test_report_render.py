@@ -10,8 +10,9 @@ import pytest
 from study_app.analysis import apa
 from study_app.analysis.agreement import wizard_model_agreement
 from study_app.analysis.narrative import results_paragraph
-from study_app.analysis.report import StudyAnalysis, analyze_study, render_html_report, render_pdf
+from study_app.analysis.report import render_html_report, render_pdf
 from study_app.analysis.simulate import simulate_demographics, simulate_study, simulate_wizard_decisions
+from study_app.analysis.study import StudyAnalysis, analyze_study
 
 
 @pytest.fixture(scope="module")

@@ -10,8 +10,8 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from study_app.analysis.report import analyze_study
 from study_app.analysis.simulate import simulate_study
+from study_app.analysis.study import analyze_study
 
 RELIABILITY_KEYS = {"alpha", "ci_low", "ci_high", "n", "k_items"}
 MIXED_KEYS = {"SS", "df1", "df2", "F", "p", "np2", "ges"}

@@ -44,7 +44,7 @@ def green_pixels(page: Any) -> int:
     return int((np.abs(rgb.astype(int) - np.array(SKELETON_COLOR)).max(axis=2) < 40).sum())
 
 
-def wait_for(condition: Any, timeout_s: float = 15.0) -> bool:
+def wait_for(condition: Any, timeout_s: float = 60.0) -> bool:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if condition():
@@ -57,12 +57,19 @@ def test_the_3d_view_shows_the_participants_skeleton(browser: Any, server: LiveS
     slug, code, period, _ = setup_study_block(server, "gestures")
     scene = server.app.state.robot_scene
     wizard = browser_login(browser, server, "alice")
+    # Headless Chromium draws viser's WebGL scene in software: on a loaded machine a frame of it can keep
+    # the renderer busy for seconds, and every action waits for the renderer. The waits are conditions,
+    # so a long budget costs nothing when the machine is quiet.
+    wizard.set_default_timeout(60000)
     start_running_trial(wizard, server, slug, code, period)
-    wizard.frame_locator("#wz-viser").locator("canvas").first.wait_for(timeout=20000)
-    wizard.locator("#wz-viser").scroll_into_view_if_needed()
+    wizard.frame_locator("#wz-viser").locator("canvas").first.wait_for()
 
+    # The camera is started before the 3D view is scrolled into view: an iframe out of view is not
+    # drawn, so the click does not queue behind the scene's rendering.
     wizard.select_option("#live-source", "default")
     wizard.click("#live-start")
+    wizard.wait_for_selector('#live-state[data-state="on"]')
+    wizard.locator("#wz-viser").scroll_into_view_if_needed()
     assert wait_for(lambda: scene._skeleton_points is not None and scene._skeleton_points.visible)
     points = np.asarray(scene._skeleton_points.points)
     hips = points[[23, 24]].mean(axis=0)

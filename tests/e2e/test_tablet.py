@@ -14,11 +14,11 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 from support import PASSWORD, LiveServer, make_user
 
+from study_app.events.models import Event
 from study_app.questionnaire.library import get_instrument
 from study_app.questionnaire.models import Answer, Response
 from study_app.studies import service as studies
 from study_app.studies.models import Participant
-from study_app.wizard.models import Event
 
 KIRBY_KEYS = list(get_instrument("kirby_hri").item_keys)
 PORTRAIT = {"width": 768, "height": 1024}

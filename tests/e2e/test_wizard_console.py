@@ -11,9 +11,9 @@ import pytest
 from sqlalchemy import select
 from support import PASSWORD, LiveServer, live_server_on, make_user
 
+from study_app.events.models import Event
 from study_app.studies import service as studies
 from study_app.studies.models import Block
-from study_app.wizard.models import Event
 
 SHORTCUTS = {"move_closer": "w", "move_away": "s", "turn_left": "a", "turn_right": "d", "look_up": "r",
              "look_down": "f"}

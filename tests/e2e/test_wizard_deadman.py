@@ -15,10 +15,10 @@ from freezing_proxy import ThreadedFreezingProxy
 from sqlalchemy import select
 from support import PASSWORD, LiveServer, live_server_on, make_user
 
-from study_app.questionnaire import pairing
+from study_app.devices import service as pairing
+from study_app.events.models import Event
 from study_app.studies import service as studies
 from study_app.wizard import service as wizard_service
-from study_app.wizard.models import Event
 
 
 @pytest.fixture

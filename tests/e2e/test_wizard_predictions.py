@@ -13,7 +13,7 @@ import pytest
 from sqlalchemy import select
 from support import LiveServer, live_server_on
 
-from study_app.wizard.models import Event
+from study_app.events.models import Event
 
 from .test_wizard_console import browser_login, setup_study_block
 

@@ -25,7 +25,8 @@ def train_static_checkpoint(iri_root: Path, folder: Path) -> Path:
     pytest.importorskip("gesture_model.train", reason="the gesture_model package is not installed")
     from gesture_model.checkpoint import save_checkpoint
     from gesture_model.datasets import import_iri
-    from gesture_model.train import get_preset, train_model
+    from gesture_model.presets import get_preset
+    from gesture_model.train import train_model
 
     dataset = import_iri(iri_root, folder / "iri", hands="no", progress=False, subjects=TRAIN_SUBJECTS)
     preset = get_preset("static", "paper")

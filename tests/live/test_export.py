@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 from sqlalchemy.orm import Session
 
+from study_app import recordings
 from study_app.config import Settings
-from study_app.live import privacy
+from study_app.events.log import append_event
 from study_app.live.export import executed_gesture, export_gestures
 from study_app.live.recorder import BlockRecorder
 from study_app.studies import service as studies
-from study_app.wizard.eventlog import append_event
 
 
 @pytest.mark.parametrize(("payload", "gesture"), [
@@ -30,7 +30,7 @@ def test_executed_gesture(payload: dict[str, str | None], gesture: str | None) -
 
 
 def record_block(settings: Settings, slug: str, code: str, block_id: int, start_ns: int, frames: int) -> None:
-    stem = privacy.recording_stem(settings, study_slug=slug, participant_code=code, period=1, block_id=block_id)
+    stem = recordings.recording_stem(settings, study_slug=slug, participant_code=code, period=1, block_id=block_id)
     recorder = BlockRecorder(stem, {"block_id": block_id, "study": slug, "participant": code}, fps=10.0)
     rgb = np.zeros((48, 64, 3), np.uint8)
     for index in range(frames):  # 10 fps; nobody in view in the first 5 frames

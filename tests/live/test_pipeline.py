@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -32,13 +33,27 @@ def synthetic_video(path: Path, frames: int = 20, fps: float = 20.0) -> Path:
     return path
 
 
-def run_until_ended(pipeline: LivePipeline, timeout_s: float = 30.0) -> None:
+class EveryFrameVideo(VideoFileSource):
+    """A clip played as the camera that never gets ahead of the pipeline: each frame is offered once the
+    previous one was taken. A loaded machine then changes how long the clip takes, never which frames
+    are classified (a real camera's latest-frame-wins drops, timed by the wall clock, would)."""
+
+    def _push(self, **frame: Any) -> Frame:
+        while not self.slot.wait_empty(0.5) and not self._stop.is_set():
+            pass
+        return super()._push(**frame)
+
+
+def run_until_ended(pipeline: LivePipeline, timeout_s: float = 120.0) -> None:
+    """Play the source to its end and wait until every frame it offered was processed or dropped."""
     pipeline.start()
+    source, stats = pipeline.source, pipeline.stats
     deadline = time.monotonic() + timeout_s
-    while not pipeline.source.ended and time.monotonic() < deadline:
+    while time.monotonic() < deadline and not (
+            source.ended and stats.processed + stats.failed + source.slot.dropped >= source.slot.received):
         time.sleep(0.05)
-    time.sleep(0.4)  # the last frame taken is processed
     pipeline.stop()
+    assert source.ended, f"the source did not end within {timeout_s} s"
 
 
 def test_latest_frame_wins_and_drops_are_counted() -> None:
@@ -77,7 +92,7 @@ def test_without_pose_extra_or_model_the_video_is_still_shown_and_recorded(tmp_p
     previews: list[dict] = []
     recorder = BlockRecorder(tmp_path / "rec" / "block1-1-x", {"block_id": 1}, fps=20.0)
     pipeline = LivePipeline(VideoFileSource(synthetic_video(tmp_path / "clip.avi")), models=Models(),
-                            config=PipelineConfig(preview_fps=1000), on_preview=previews.append, recorder=recorder)
+                            on_preview=previews.append, recorder=recorder)
     run_until_ended(pipeline)
     assert pipeline.error is None
     assert previews and all(p["pose"] is None and p["jpeg"][:2] == b"\xff\xd8" for p in previews)
@@ -101,7 +116,7 @@ def test_a_left_clip_is_suggested_as_left(static_checkpoint: Path, left_clip: Pa
     assert models.predicts, models.messages
     suggestions: list[Suggestion] = []
     skeletons: list[tuple[np.ndarray | None, np.ndarray | None]] = []
-    pipeline = LivePipeline(VideoFileSource(left_clip), models=models, config=PipelineConfig(hold_frames=3),
+    pipeline = LivePipeline(EveryFrameVideo(left_clip), models=models, config=PipelineConfig(hold_frames=3),
                             on_suggestion=suggestions.append,
                             on_skeleton=lambda pose, world: skeletons.append((pose, world)))
     run_until_ended(pipeline)
@@ -150,7 +165,7 @@ def test_without_the_pose_extra_the_console_is_told(monkeypatch: pytest.MonkeyPa
     assert any("pose extra" in m for m in models.messages)
     previews: list[dict] = []
     pipeline = LivePipeline(VideoFileSource(synthetic_video(tmp_path / "clip.avi")), models=models,
-                            config=PipelineConfig(preview_fps=1000), on_preview=previews.append)
+                            on_preview=previews.append)
     run_until_ended(pipeline)
     assert pipeline.error is None and previews and previews[-1]["pose"] is None
 

@@ -9,13 +9,13 @@ from pathlib import Path
 import pytest
 
 from study_app.questionnaire.definitions import (
-    TLX_DIMENSIONS,
     DefinitionError,
     Instrument,
     load_instrument,
     parse_instrument,
 )
 from study_app.questionnaire.library import get_instrument, instrument_ids, list_instruments
+from study_app.questionnaire.rules import TLX_DIMENSIONS
 
 # The seed paper's table of survey questions, word for word, by scale.
 PAPER_ITEMS = {

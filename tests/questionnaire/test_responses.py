@@ -10,15 +10,21 @@ from sqlalchemy.orm import Session
 
 from study_app.audit import Audit
 from study_app.clock import utcnow
-from study_app.questionnaire import pairing, service
-from study_app.questionnaire.exceptions import QuestionnaireConflict, ResponseClosed, ResponseNotFound
+from study_app.devices import service as pairing
+from study_app.events.log import verify_chain
+from study_app.events.models import Event
+from study_app.questionnaire import service
+from study_app.questionnaire.exceptions import (
+    QuestionnaireConflict,
+    ResponseClosed,
+    ResponseNotFound,
+    SubmissionMissingAnswers,
+)
 from study_app.questionnaire.library import get_instrument
 from study_app.questionnaire.models import Answer, Response
 from study_app.questionnaire.schemas import AnswerIn
 from study_app.questionnaire.validation import AnswerInvalid
 from study_app.studies import service as studies
-from study_app.wizard.eventlog import verify_chain
-from study_app.wizard.models import Event
 
 KIRBY = get_instrument("kirby_hri")
 
@@ -28,8 +34,8 @@ def _setup(db: Session):  # type: ignore[no-untyped-def]
     first = studies.register_participant(db, study=study, actor="t")
     second = studies.register_participant(db, study=study, actor="t")
     new = pairing.create_pairing(db, kind="tablet", ttl_s=60)
-    device = service.pair_tablet(
-        db, study=study, participant=first, code=new.pairing.code or "", actor="alice"
+    device = pairing.pair_to_participant(
+        db, kind="tablet", study=study, participant=first, code=new.pairing.code or "", actor="alice"
     )
     return study, first, second, device
 
@@ -137,7 +143,7 @@ def test_submitting_twice_stores_one_response_and_one_event(db: Session) -> None
     response = service.open_questionnaires(
         db, study=study, participant=first, moment="block-1", actor="a"
     ).created[0]
-    with pytest.raises(service.SubmissionMissingAnswers) as missing:
+    with pytest.raises(SubmissionMissingAnswers) as missing:
         service.submit_response(
             db, device=device, response_id=response.id, submission_id="s" * 20, answers={}
         )
@@ -192,7 +198,7 @@ def test_a_tablet_reaches_only_its_own_participant(db: Session) -> None:
         service.submit_response(db, device=device, response_id=others.id, submission_id="c" * 20, answers={})
     assert service.tablet_state(db, device=device, ttl_s=60) == {"state": "waiting"}
     # Unpairing revokes the token at once.
-    service.unpair_tablet(db, study=study, participant=first, actor="alice")
+    pairing.unpair_participant(db, kind="tablet", study=study, participant=first, actor="alice")
     assert pairing.resolve_token(db, "x") is None
     assert service.tablet_of(db, participant=first) is None
 
@@ -204,7 +210,8 @@ def test_several_instruments_of_a_moment_come_one_after_another(db: Session) -> 
     study = studies.create_study(db, design=design, actor="t")
     person = studies.register_participant(db, study=study, actor="t")
     new = pairing.create_pairing(db, kind="tablet", ttl_s=60)
-    device = service.pair_tablet(db, study=study, participant=person, code=new.pairing.code or "", actor="a")
+    device = pairing.pair_to_participant(db, kind="tablet", study=study, participant=person,
+                                         code=new.pairing.code or "", actor="a")
     service.open_questionnaires(db, study=study, participant=person, moment="end", language="es", actor="a")
     state = service.tablet_state(db, device=device, ttl_s=60)
     assert state["instrument"]["id"] == "demographics" and state["part_number"] is None

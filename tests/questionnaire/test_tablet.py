@@ -170,7 +170,7 @@ def test_the_console_page_is_nudged_and_the_tablet_cannot_watch(
 def test_an_expired_code_is_renewed_for_the_same_tablet(client: TestClient, db: Session) -> None:
     from datetime import timedelta
 
-    from study_app.questionnaire.models import DevicePairing
+    from study_app.devices.models import DevicePairing
 
     page = client.get("/t").text
     code = "".join(re.search(r'id="pair-code">(\d{3}) (\d{3})<', page).groups())  # type: ignore[union-attr]

@@ -14,6 +14,7 @@ from sqlalchemy.orm import Session
 
 from study_app.demo import ensure_demo
 from study_app.reports import service
+from study_app.reports.exceptions import NotEnoughData
 from study_app.studies.service import get_study, register_participant
 
 
@@ -61,7 +62,7 @@ def test_participant_part_way_is_left_out_until_complete(db: Session, demo: str)
 
 def test_report_needs_data(db: Session) -> None:
     list(ensure_demo(db, first_run=False, simulate=0))
-    with pytest.raises(service.NotEnoughData):
+    with pytest.raises(NotEnoughData):
         service.build_report(db, study=get_study(db, slug="demo"))
 
 
@@ -92,7 +93,7 @@ def test_report_page_and_every_download(
 def test_wizard_model_agreement_from_logged_decisions(db: Session, demo: str) -> None:
     from sklearn.metrics import cohen_kappa_score
 
-    from study_app.wizard.eventlog import append_event
+    from study_app.events.log import append_event
 
     study = get_study(db, slug=demo)
     participant = study.participants[0]

@@ -23,7 +23,7 @@ from geometry_msgs.msg import Twist  # noqa: E402
 from robot.stream_checks import assert_streamed_at  # noqa: E402
 from robot.test_ros2_robot import DOMAIN_ID, Ros2Peer, odometry  # noqa: E402
 from sqlalchemy.orm import Session  # noqa: E402
-from support import login, make_user  # noqa: E402
+from support import heartbeats, login, make_user  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
 from study_app.config import Settings  # noqa: E402
@@ -96,7 +96,7 @@ def test_the_console_drives_a_ros2_robot(
         assert robot.kind == "ros2"
         wait_until(lambda: robot.connected and robot_side.node.count_publishers("/cmd_vel") > 0, what="match")
         token = login(client, "alice")
-        with client.websocket_connect(f"/ws/blocks/{block}?csrf={token}") as ws:
+        with client.websocket_connect(f"/ws/blocks/{block}?csrf={token}") as ws, heartbeats(ws):
             receive(ws, lambda m: m["type"] == "hello")
             ws.send_text(json.dumps({"type": "block", "action": "start"}))
             receive(ws, lambda m: m["type"] == "snapshot")

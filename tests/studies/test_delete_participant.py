@@ -13,19 +13,20 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 from support import login, make_user
 
+from study_app import recordings
 from study_app.audit import Audit
 from study_app.config import Settings
 from study_app.demo import ensure_demo
-from study_app.live import privacy
+from study_app.devices import service as pairing
+from study_app.devices.models import DevicePairing
+from study_app.events.log import append_event, verify_chain
+from study_app.events.models import Event
 from study_app.live.recorder import BlockRecorder
-from study_app.questionnaire import pairing
-from study_app.questionnaire.models import Answer, DevicePairing, Response
+from study_app.questionnaire.models import Answer, Response
 from study_app.reports import service as reports
 from study_app.studies import service
 from study_app.studies.exceptions import ParticipantBusy, StudyConflict
 from study_app.studies.models import Participant
-from study_app.wizard.eventlog import append_event, verify_chain
-from study_app.wizard.models import Event
 
 START_NS = 1_000_000_000_000
 
@@ -33,7 +34,7 @@ START_NS = 1_000_000_000_000
 def record(settings: Settings, slug: str, participant: Participant, frames: int = 30) -> Path:
     """A finished recording of the participant's first block (10 fps, synthetic landmarks)."""
     block = participant.blocks[0]
-    stem = privacy.recording_stem(settings, study_slug=slug, participant_code=participant.code,
+    stem = recordings.recording_stem(settings, study_slug=slug, participant_code=participant.code,
                                   period=block.period, block_id=block.id)
     recorder = BlockRecorder(stem, {"block_id": block.id, "study": slug, "participant": participant.code}, fps=10.0)
     for index in range(frames):
@@ -77,7 +78,7 @@ def count(db: Session, model: type, *where: object) -> int:
 
 def test_delete_erases_personal_data_and_keeps_the_chain(db: Session, settings: Settings, demo: Participant) -> None:
     study, code = demo.study, demo.code
-    folder = privacy.participant_dir(settings, study_slug=study.slug, participant_code=code)
+    folder = recordings.participant_dir(settings, study_slug=study.slug, participant_code=code)
     assert sorted(p.suffix for p in folder.iterdir()) == [".avi", ".json", ".npz"]
     assert code in set(reports.tidy_from_database(db, study=study)["participant"])
     assert reports.build_report(db, study=study).analysis.n_subjects == 4
@@ -89,7 +90,7 @@ def test_delete_erases_personal_data_and_keeps_the_chain(db: Session, settings: 
 
     assert counts == {"answers": 20, "responses": 2, "device_pairings": 1, "demographics": 2, "trial_notes": 1,
                       "recording_files": 3}
-    assert not folder.exists() and privacy.list_recordings(settings, study_slug=study.slug) == []
+    assert not folder.exists() and recordings.list_recordings(settings, study_slug=study.slug) == []
     assert count(db, Response, Response.participant_id == demo.id) == 0
     assert count(db, Answer) == 3 * 20  # the other three participants' answers are untouched
     assert count(db, DevicePairing, DevicePairing.participant_id == demo.id) == 0
@@ -128,7 +129,7 @@ def test_a_running_block_refuses_and_deletes_nothing(db: Session, settings: Sett
     db.rollback()
     assert demo.status != "deleted" and demo.demographics
     assert count(db, Response, Response.participant_id == demo.id) == 2
-    assert len(privacy.list_recordings(settings, study_slug="demo", participant_code=demo.code)) == 1
+    assert len(recordings.list_recordings(settings, study_slug="demo", participant_code=demo.code)) == 1
     assert count(db, Audit, Audit.action == "participant.delete") == 0
 
 
@@ -148,7 +149,7 @@ def test_exports_leave_a_deleted_participant_out(db: Session, settings: Settings
         assert set(before.manifest["subject"]) == {"P01"}  # P01's recorded, accepted `left`
         assert cli.main(["participant", "delete", "demo", "P01"]) == 2  # no --yes: nothing deleted
         assert "--yes" in capsys.readouterr().err
-        assert len(privacy.list_recordings(settings, study_slug="demo", participant_code="P01")) == 1
+        assert len(recordings.list_recordings(settings, study_slug="demo", participant_code="P01")) == 1
         assert cli.main(["participant", "delete", "demo", "P99", "--yes"]) == 2
         assert "no participant 'P99'" in capsys.readouterr().err
         assert cli.main(["participant", "delete", "demo", "P01", "--yes"]) == 0
@@ -177,7 +178,7 @@ def test_the_study_page_deletes_for_admins_only(client: TestClient, db: Session,
     make_user(db, "root", "admin")
     make_user(db, "alice", "experimenter")
     url = "/studies/demo/participants/P01/delete"
-    folder = privacy.participant_dir(settings, study_slug="demo", participant_code="P01")
+    folder = recordings.participant_dir(settings, study_slug="demo", participant_code="P01")
 
     csrf = login(client, "alice")
     assert "Delete personal data" not in client.get("/studies/demo").text

@@ -20,10 +20,10 @@ from sqlalchemy import select
 from support import PASSWORD, LiveServer, live_server_on, make_user
 from websockets.asyncio.client import connect
 
-from study_app.questionnaire import pairing
+from study_app.devices import service as pairing
+from study_app.events.models import Event
 from study_app.studies import service as studies
 from study_app.wizard import service as wizard_service
-from study_app.wizard.models import Event
 
 # A 2 m move at the preset's 0.3 m/s takes 6.7 s; a hold-to-move runs until stopped.
 LONG_BEFORE_THE_END_S = 3.0

@@ -15,7 +15,7 @@ from sqlalchemy.orm import Session
 from support import login
 
 from study_app.config import Settings
-from study_app.wizard.eventlog import verify_chain
+from study_app.events.log import verify_chain
 
 from .test_socket import _participant, is_event, is_type, receive
 
@@ -71,7 +71,7 @@ def test_restart_mid_block_loses_nothing(settings: Settings, db: Session) -> Non
 def test_export_events_writes_block_timelines(settings: Settings, db: Session, client: TestClient,
                                               tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from study_app import cli
-    from study_app.wizard.export import cmd_export_events
+    from study_app.cli.exports import cmd_export_events
 
     slug, code, blocks = _participant(db)
     token = login(client, "alice")

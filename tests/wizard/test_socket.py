@@ -16,8 +16,8 @@ from sqlalchemy.orm import Session
 from support import login, make_user
 
 from study_app.config import Settings
+from study_app.events.models import Event
 from study_app.studies import service as studies
-from study_app.wizard.models import Event
 
 
 @pytest.fixture

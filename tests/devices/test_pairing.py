@@ -7,8 +7,9 @@ from datetime import timedelta
 import pytest
 from sqlalchemy.orm import Session
 
-from study_app.questionnaire import pairing
-from study_app.questionnaire.models import DevicePairing
+from study_app.devices import service as pairing
+from study_app.devices.exceptions import DeviceNotPaired, PairingCodeInvalid
+from study_app.devices.models import DevicePairing
 from study_app.studies import service
 
 
@@ -38,7 +39,7 @@ def test_pairing_uses_up_the_code_and_binds_the_participant(db: Session) -> None
     new = pairing.create_pairing(db, kind="tablet", ttl_s=60)
     code = new.pairing.code
     assert code is not None
-    with pytest.raises(pairing.DeviceNotPaired):
+    with pytest.raises(DeviceNotPaired):
         pairing.require_paired(db, new.token, kind="tablet")
     paired = pairing.pair_device(
         db, code=f"{code[:3]} {code[3:]}", kind="tablet", study=study, participant=first
@@ -46,7 +47,7 @@ def test_pairing_uses_up_the_code_and_binds_the_participant(db: Session) -> None
     db.commit()
     assert paired.participant_id == first.id and paired.study_id == study.id and paired.code is None
     assert pairing.require_paired(db, new.token, kind="tablet").id == paired.id
-    with pytest.raises(pairing.PairingCodeInvalid):
+    with pytest.raises(PairingCodeInvalid):
         pairing.pair_device(db, code=code, kind="tablet", study=study, participant=first)
 
 
@@ -55,13 +56,13 @@ def test_wrong_kind_wrong_code_and_expired_code_do_not_pair(db: Session) -> None
     new = pairing.create_pairing(db, kind="remote", ttl_s=60)
     code = new.pairing.code
     assert code is not None
-    with pytest.raises(pairing.PairingCodeInvalid):
+    with pytest.raises(PairingCodeInvalid):
         pairing.pair_device(db, code=code, kind="tablet", study=study, participant=first)
-    with pytest.raises(pairing.PairingCodeInvalid, match="6 digits"):
+    with pytest.raises(PairingCodeInvalid, match="6 digits"):
         pairing.pair_device(db, code="12ab56", kind="remote", study=study)
     new.pairing.code_expires_at -= timedelta(seconds=61)
     db.flush()
-    with pytest.raises(pairing.PairingCodeInvalid, match="expire"):
+    with pytest.raises(PairingCodeInvalid, match="expire"):
         pairing.pair_device(db, code=code, kind="remote", study=study)
     renewed = pairing.renew_code(db, new.pairing, ttl_s=60)
     assert renewed.code is not None
@@ -69,7 +70,7 @@ def test_wrong_kind_wrong_code_and_expired_code_do_not_pair(db: Session) -> None
     remote = pairing.pair_device(db, code=renewed.code, kind="remote", study=study)
     assert remote.participant_id is None
     assert pairing.require_paired(db, new.token, kind="remote", need_participant=False) == remote
-    with pytest.raises(pairing.DeviceNotPaired):
+    with pytest.raises(DeviceNotPaired):
         pairing.require_paired(db, new.token, kind="remote")
 
 

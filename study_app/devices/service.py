@@ -2,21 +2,28 @@
 
 The flow, the same for every kind of device:
 
-1. The device page asks for a pairing: ``new = create_pairing(db, kind="tablet", ttl_s=...)``.
-   It shows ``new.pairing.code`` (6 digits, valid ``ttl_s`` seconds) and keeps ``new.token`` (a
-   random secret, given out exactly once; the database stores only its SHA-256 in ``token_hash``).
-2. The experimenter types the code in the console: ``pair_device(db, code=..., kind="tablet",
-   study=..., participant=...)``. The code is cleared, so it can never be used twice. ``participant``
-   may be None for devices that belong to a whole study (e.g. a wizard's remote controller).
+1. The device page asks for a pairing: ``new = create_pairing(db, kind="tablet", ttl_s=...)`` (or
+   ``device_for_page``). It shows ``new.pairing.code`` (6 digits, valid ``ttl_s`` seconds) and keeps
+   ``new.token`` (a random secret, given out exactly once; the database stores only its SHA-256 in
+   ``token_hash``).
+2. The experimenter types the code in the console: ``pair_to_participant(db, kind=..., code=...,
+   study=..., participant=..., actor=...)`` pairs it, audits ``<kind>.pair``, appends one
+   ``device.paired`` event and commits. The code is cleared, so it can never be used twice.
+   (``pair_device`` is the bare pairing underneath; ``participant`` may be None there for devices that
+   belong to a whole study.)
 3. Every later request of the device carries its token: ``resolve_token(db, token, kind="tablet")``
    returns the DevicePairing (None when unknown or revoked); ``require_paired(...)`` raises
    DeviceNotPaired unless it is paired. Authorise from the returned pairing's ``study_id`` /
    ``participant_id`` only, never from ids the device sends.
-4. ``revoke(db, pairing)`` ends it (the token stops working); ``renew_code`` gives an unpaired
-   device a fresh code when the old one expired, keeping its token.
+4. ``unpair_participant`` ends the participant's device of a kind (audited, a ``device.revoked``
+   event, committed); ``revoke(db, pairing)`` is the bare revocation (the token stops working);
+   ``renew_code`` gives an unpaired device a fresh code when the old one expired, keeping its token.
 
 How the token travels (cookie, header, query string of a WebSocket) is the caller's choice.
-Functions add to the caller's transaction and flush; the caller commits (and writes its audit row).
+The other functions add to the caller's transaction and flush; the caller commits (`device_for_page`
+excepted, which commits the page's new pairing).
+
+Devices sit under the domains: this module imports no domain package (studies' models only for types).
 """
 
 from __future__ import annotations
@@ -25,25 +32,26 @@ import hashlib
 import secrets
 from dataclasses import dataclass
 from datetime import timedelta
+from typing import TYPE_CHECKING
 
 from sqlalchemy import delete, select
 from sqlalchemy.orm import Session
 
 from study_app.audit import record_audit
 from study_app.clock import utcnow
-from study_app.questionnaire.exceptions import DeviceNotPaired, PairingCodeInvalid, PairingError
-from study_app.questionnaire.models import DevicePairing
-from study_app.studies.models import Participant, Study
-from study_app.studies.service import DELETED
+from study_app.devices.exceptions import DeviceNotPaired, PairingCodeInvalid, PairingError
+from study_app.devices.models import DevicePairing
+from study_app.events.log import append_event
+
+if TYPE_CHECKING:
+    from study_app.studies.models import Participant, Study
 
 __all__ = [
     "DEVICE_KINDS",
-    "DeviceNotPaired",
     "NewPairing",
-    "PairingCodeInvalid",
-    "PairingError",
     "create_pairing",
     "device_for_page",
+    "device_of",
     "hash_token",
     "normalise_code",
     "pair_device",
@@ -53,11 +61,13 @@ __all__ = [
     "require_paired",
     "resolve_token",
     "revoke",
+    "unpair_participant",
 ]
 
 DEVICE_KINDS = ("tablet", "remote", "camera")
 CODE_DIGITS = 6
 _MAX_CODE_ATTEMPTS = 50
+PARTICIPANT_DELETED = "deleted"  # the status studies.service.DELETED gives a deleted participant
 
 
 @dataclass(frozen=True)
@@ -191,10 +201,11 @@ def pair_device(
 
 def device_for_page(db: Session, token: str | None, *, kind: str, ttl_s: int) -> tuple[DevicePairing, str | None]:
     """The device behind a device page's cookie: a new pairing when it has none (with its new token to
-    set), an expired code renewed. Commits."""
+    set; stale never-paired rows are purged first), an expired code renewed. Commits."""
     device = resolve_token(db, token, kind=kind)
     new_token = None
     if device is None:
+        purge_stale(db)
         created = create_pairing(db, kind=kind, ttl_s=ttl_s)
         device, new_token = created.pairing, created.token
     elif device.paired_at is None and device.code_expires_at <= utcnow():
@@ -213,13 +224,15 @@ def pair_to_participant(
     actor: str,
     experimenter_id: int | None = None,
 ) -> DevicePairing:
-    """The console's pairing of a device to a participant: pair it and audit `<kind>.pair`.
+    """The console's pairing of a device of any kind to a participant: pair it (another live device
+    of this kind paired to them is revoked), audit `<kind>.pair`, append one `device.paired` event
+    (payload: kind, device_id) and commit.
 
-    Adds to the caller's transaction; the caller commits (after anything else it records). Refused
-    for an excluded participant, and so for a deleted one: no device is paired to record anything more.
+    Refused for an excluded participant, and so for a deleted one: no device is paired to record
+    anything more. On an error nothing is committed; the caller rolls back.
     """
     if participant.excluded:
-        state = "deleted (consent withdrawn)" if participant.status == DELETED else "excluded"
+        state = "deleted (consent withdrawn)" if participant.status == PARTICIPANT_DELETED else "excluded"
         raise PairingError(f"Participant {participant.code} is {state}; pair no {kind} to them.")
     device = pair_device(
         db, code=code, kind=kind, study=study, participant=participant, label=f"{kind} of {participant.code}"
@@ -233,6 +246,66 @@ def pair_to_participant(
         target=f"participant:{participant.code}",
         details={"device_id": device.id},
     )
+    append_event(
+        db,
+        study_id=study.id,
+        type="device.paired",
+        actor=actor,
+        participant_id=participant.id,
+        payload={"kind": kind, "device_id": device.id},
+    )
+    db.commit()
+    return device
+
+
+def device_of(db: Session, *, kind: str, participant: Participant) -> DevicePairing | None:
+    """The participant's live paired device of this kind (the latest paired), if any."""
+    return db.scalar(
+        select(DevicePairing)
+        .where(
+            DevicePairing.kind == kind,
+            DevicePairing.participant_id == participant.id,
+            DevicePairing.revoked_at.is_(None),
+            DevicePairing.paired_at.is_not(None),
+        )
+        .order_by(DevicePairing.paired_at.desc())
+        .limit(1)
+    )
+
+
+def unpair_participant(
+    db: Session,
+    *,
+    kind: str,
+    study: Study,
+    participant: Participant,
+    actor: str,
+    experimenter_id: int | None = None,
+) -> DevicePairing | None:
+    """Revoke the participant's device of this kind: audit `<kind>.unpair`, append one
+    `device.revoked` event (payload: kind, device_id) and commit. None when none was paired."""
+    device = device_of(db, kind=kind, participant=participant)
+    if device is None:
+        return None
+    revoke(db, device)
+    record_audit(
+        db,
+        actor=actor,
+        experimenter_id=experimenter_id,
+        action=f"{kind}.unpair",
+        study_id=study.id,
+        target=f"participant:{participant.code}",
+        details={"device_id": device.id},
+    )
+    append_event(
+        db,
+        study_id=study.id,
+        type="device.revoked",
+        actor=actor,
+        participant_id=participant.id,
+        payload={"kind": kind, "device_id": device.id},
+    )
+    db.commit()
     return device
 
 

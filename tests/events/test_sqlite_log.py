@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 from sqlalchemy import text
 
+from study_app.events.sqlite_log import SqliteEventLog
 from study_app.migrate import upgrade
-from study_app.wizard.sqlite_log import SqliteEventLog
 
 
 def test_tuned_connection_and_checkpoints(tmp_path: Path) -> None:

@@ -3,9 +3,9 @@ from __future__ import annotations
 from sqlalchemy import update
 from sqlalchemy.orm import Session
 
+from study_app.events.log import append_event, verify_chain
+from study_app.events.models import Event
 from study_app.studies import service
-from study_app.wizard.eventlog import append_event, verify_chain
-from study_app.wizard.models import Event
 
 
 def _study_with_events(db: Session, n: int) -> int:
@@ -42,7 +42,7 @@ def test_deleted_row_is_detected(db: Session) -> None:
 
 def test_rehashed_row_breaks_the_next_link(db: Session) -> None:
     """Editing a row and recomputing its own hash still breaks the following row's link."""
-    from study_app.wizard.eventlog import event_hash
+    from study_app.events.log import event_hash
 
     study_id = _study_with_events(db, 3)
     event = db.query(Event).filter_by(study_id=study_id, seq=2).one()

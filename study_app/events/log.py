@@ -12,12 +12,11 @@ from dataclasses import dataclass
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import bindparam, func, insert, select
+from sqlalchemy import bindparam, column, func, insert, select, table
 from sqlalchemy.orm import Session
 
 from study_app.clock import monotonic_ns, utcnow
-from study_app.studies.models import Study
-from study_app.wizard.models import Event
+from study_app.events.models import Event
 
 GENESIS_HASH = "0" * 64
 
@@ -56,7 +55,9 @@ def event_hash(
 
 # Built once: the wizard path appends an event per command, and building these statements costs
 # more than running them (SQLAlchemy then finds their compiled form in its cache).
-_LOCK_STUDY = select(Study.id).where(Study.id == bindparam("study_id")).with_for_update()
+# The study table by name (lightweight): the event log sits under the studies domain.
+_STUDY = table("study", column("id"))
+_LOCK_STUDY = select(_STUDY.c.id).where(_STUDY.c.id == bindparam("study_id")).with_for_update()
 _LAST_EVENT = (select(Event.seq, Event.hash).where(Event.study_id == bindparam("study_id"))
                .order_by(Event.seq.desc()).limit(1))
 _INSERT_EVENT = insert(Event)  # run on the Connection: a plain Core insert

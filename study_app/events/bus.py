@@ -19,8 +19,8 @@ from typing import Any, TypeVar
 
 from sqlalchemy.orm import Session, sessionmaker
 
-from study_app.wizard.eventlog import append_event
-from study_app.wizard.models import Event
+from study_app.events.log import append_event
+from study_app.events.models import Event
 
 log = logging.getLogger(__name__)
 

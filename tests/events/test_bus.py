@@ -11,9 +11,9 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from study_app.db import make_engine, make_session_factory
+from study_app.events.bus import EventBus
+from study_app.events.models import Event
 from study_app.studies import service as studies
-from study_app.wizard.bus import EventBus
-from study_app.wizard.models import Event
 
 
 @pytest.mark.parametrize("inline", [True, False])

@@ -1,0 +1,43 @@
+"""The `study-app` command: serve, db, backup, user, participant, demo, allocation, verify-log,
+report, export-events, export-gestures, robot check and analyze.
+
+One module per command group; each registers its subcommands with `register(sub)` and every
+handler takes `(args, settings)`. `common` (CliError, open_session) is the leaf they share: no
+domain module imports this package.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from study_app.cli import accounts, analysis, exports, robot, server, studies
+from study_app.cli.common import CliError, Handler, open_session
+from study_app.config import get_settings
+
+__all__ = ["CliError", "build_parser", "main", "open_session"]
+
+DESCRIPTION = (
+    "The study platform's command: serve the console; manage its database, accounts and studies; "
+    "export and analyse."
+)
+COMMAND_GROUPS = (server, accounts, studies, exports, robot, analysis)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="study-app", description=DESCRIPTION)
+    sub = parser.add_subparsers(dest="command", required=True)
+    for group in COMMAND_GROUPS:
+        group.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    func: Handler = args.func
+    settings = get_settings()
+    try:
+        return int(func(args, settings))
+    except CliError as exc:
+        print(f"study-app: {exc}", file=sys.stderr)
+        return 2

@@ -1,0 +1,35 @@
+"""What every command module of the `study-app` command shares: the error the user can act on and
+the database session. A leaf: it imports nothing of `study_app.cli`, so no command module (and no
+domain module) ever imports the CLI back."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+from typing import Any, TypeAlias
+
+from sqlalchemy.orm import Session
+
+from study_app.config import Settings
+
+Handler: TypeAlias = Callable[[argparse.Namespace, Settings], int]
+"""Every command's handler: the parsed arguments and the settings in, the exit status out."""
+
+Subparsers: TypeAlias = "argparse._SubParsersAction[Any]"  # what `register(sub)` adds its commands to
+
+
+class CliError(Exception):
+    """A failure the user can act on: printed as one line, exit status 2."""
+
+
+def open_session(settings: Settings) -> Session:
+    """A session on the configured database, refused (CliError) when it is not at the code's migration."""
+    from study_app.db import make_engine, make_session_factory
+    from study_app.migrate import check_current
+
+    url = settings.resolved_database_url()
+    try:
+        check_current(url)
+    except RuntimeError as exc:
+        raise CliError(str(exc)) from exc
+    return make_session_factory(make_engine(url))()

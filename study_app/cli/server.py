@@ -1,0 +1,98 @@
+"""`study-app serve`, `db` (migrations) and `backup`."""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import sqlite3
+from pathlib import Path
+
+from study_app.cli.common import CliError, Subparsers
+from study_app.config import Settings
+
+
+def cmd_serve(args: argparse.Namespace, settings: Settings) -> int:
+    import uvicorn
+
+    from study_app.main import create_app
+    from study_app.migrate import DatabaseNotCurrent
+
+    if args.camera:  # the live camera: a video file played as the camera, "opencv:N" or "browser"
+        settings = settings.model_copy(update={"camera": args.camera})
+    try:
+        app = create_app(settings)
+    except DatabaseNotCurrent as exc:
+        raise CliError(str(exc)) from exc
+    host, port = args.host or settings.host, args.port or settings.port
+    print(f"Study platform on http://{host}:{port}/  (data in {settings.data_dir.resolve()})", flush=True)
+    # The ~250,000 objects of the imports (pandas, scipy, SQLAlchemy...) live as long as the process:
+    # frozen, the garbage collector stops walking them, and a full collection no longer pauses the
+    # event loop (and a Stop) for ~80-100 ms.
+    gc.collect()
+    gc.freeze()
+    # No WebSocket compression: on a lab LAN it only costs CPU on the command path (about 0.5 ms a command).
+    uvicorn.run(app, host=host, port=port, log_level="info", ws_per_message_deflate=False)
+    return 0
+
+
+def cmd_db(args: argparse.Namespace, settings: Settings) -> int:
+    from study_app import migrate
+
+    url = settings.resolved_database_url()
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    if args.db_command == "upgrade":
+        migrate.upgrade(url, args.revision)
+        print(f"Database at migration {migrate.current_revision(url)}.")
+    elif args.db_command == "downgrade":
+        migrate.downgrade(url, args.revision)
+        print(f"Database at migration {migrate.current_revision(url) or 'none (empty)'}.")
+    else:
+        current = migrate.current_revision(url) or "none (empty)"
+        print(f"current: {current}; code head: {migrate.head_revision()}")
+    return 0
+
+
+def cmd_backup(args: argparse.Namespace, settings: Settings) -> int:
+    url = settings.resolved_database_url()
+    if not url.startswith("sqlite:///"):
+        print(
+            "The database is PostgreSQL: back it up with pg_dump, e.g.\n"
+            '  pg_dump --format=custom --file=study.dump "$STUDY_APP_DATABASE_URL"\n'
+            "(use the URL without the '+psycopg' driver part)."
+        )
+        return 0
+    source_path = Path(url.removeprefix("sqlite:///"))
+    if not source_path.exists():
+        raise CliError(f"No database file at {source_path}.")
+    out = Path(args.out)
+    if out.exists():
+        raise CliError(f"{out} exists already; choose a new file name.")
+    # The online backup API copies a consistent snapshot even while the server is writing.
+    try:
+        with sqlite3.connect(source_path) as source, sqlite3.connect(out) as target:
+            source.backup(target)
+    except sqlite3.Error as exc:
+        raise CliError(f"Could not write the backup to {out}: {exc}") from exc
+    print(f"Backed up {source_path} to {out}.")
+    return 0
+
+
+def register(sub: Subparsers) -> None:
+    serve = sub.add_parser("serve", help="serve the console (the database must be up to date)")
+    serve.add_argument("--host")
+    serve.add_argument("--port", type=int)
+    serve.add_argument("--camera", help="default live camera: a video file (e.g. clip.avi), opencv:N or browser")
+    serve.set_defaults(func=cmd_serve)
+
+    db = sub.add_parser("db", help="database migrations")
+    db_sub = db.add_subparsers(dest="db_command", required=True)
+    up = db_sub.add_parser("upgrade")
+    up.add_argument("revision", nargs="?", default="head")
+    down = db_sub.add_parser("downgrade")
+    down.add_argument("revision")
+    db_sub.add_parser("current")
+    db.set_defaults(func=cmd_db)
+
+    backup = sub.add_parser("backup", help="consistent copy of the SQLite database")
+    backup.add_argument("--out", required=True)
+    backup.set_defaults(func=cmd_backup)

@@ -1,0 +1,119 @@
+"""`study-app participant`, `demo`, `allocation`, `verify-log` and `report`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from study_app.cli.common import CliError, Subparsers, open_session
+from study_app.config import Settings
+
+
+def cmd_participant(args: argparse.Namespace, settings: Settings) -> int:
+    from study_app.studies import service
+
+    if not args.yes:
+        raise CliError(f"Deleting {args.code}'s personal data cannot be undone: add --yes to do it.")
+    with open_session(settings) as db:
+        try:
+            study = service.get_study(db, slug=args.study)
+            participant = service.get_participant(db, study=study, code=args.code)
+            counts = service.delete_participant(db, settings, participant=participant, actor="cli")
+        except ValueError as exc:  # unknown study or participant, deleted already, block running
+            raise CliError(str(exc)) from exc
+    print(f"Deleted the personal data of {args.code} in {args.study!r}: "
+          + ", ".join(f"{value} {name.replace('_', ' ')}" for name, value in counts.items())
+          + ". The code stays as a tombstone; the event log is intact.")
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace, settings: Settings) -> int:
+    from study_app.demo import ensure_demo
+
+    with open_session(settings) as db:
+        for line in ensure_demo(db, first_run=args.first_run, simulate=args.participants):
+            print(line)
+    return 0
+
+
+def cmd_allocation(args: argparse.Namespace, settings: Settings) -> int:
+    from study_app.studies.allocation import allocation_as_json
+
+    conditions = [c.strip() for c in args.conditions.split(",")]
+    try:
+        table = allocation_as_json(conditions, args.participants, args.seed)
+    except ValueError as exc:
+        raise CliError(str(exc)) from exc
+    if args.json:
+        print(json.dumps(table))
+    else:
+        for row in table:
+            print(f"{row['slot']:>4}  {' -> '.join(row['order'])}")
+    return 0
+
+
+def cmd_verify_log(args: argparse.Namespace, settings: Settings) -> int:
+    from study_app.events.log import count_events, verify_chain
+    from study_app.studies.service import get_study
+
+    with open_session(settings) as db:
+        try:
+            study = get_study(db, slug=args.study)
+        except ValueError as exc:
+            raise CliError(str(exc)) from exc
+        broken = verify_chain(db, study_id=study.id)
+        if broken:
+            print(f"BROKEN at event {broken.seq}: {broken.reason}")
+            return 1
+        print(f"OK: {count_events(db, study_id=study.id)} events of {study.slug!r}, hash chain intact.")
+    return 0
+
+
+def cmd_report(args: argparse.Namespace, settings: Settings) -> int:
+    from study_app.reports.service import write_report
+    from study_app.studies.service import get_study
+
+    with open_session(settings) as db:
+        try:
+            study = get_study(db, slug=args.study)
+            written = write_report(db, study=study, out_dir=Path(args.out), formats=args.format.split(","))
+        except (ValueError, RuntimeError) as exc:  # NotEnoughData, unknown format, PDF libraries missing
+            raise CliError(str(exc)) from exc
+    for name, path in written.items():
+        print(f"{name}\t{path}")
+    return 0
+
+
+def register(sub: Subparsers) -> None:
+    participant = sub.add_parser("participant", help="participants (delete: consent withdrawn)")
+    participant_sub = participant.add_subparsers(dest="participant_command", required=True)
+    delete = participant_sub.add_parser(
+        "delete", help="delete a participant's personal data (recordings, answers, demographics, pairings)"
+    )
+    delete.add_argument("study", help="study slug")
+    delete.add_argument("code", help="participant code")
+    delete.add_argument("--yes", action="store_true", help="really delete (it cannot be undone)")
+    participant.set_defaults(func=cmd_participant)
+
+    demo = sub.add_parser("demo", help="create the demo study from the paper preset")
+    demo.add_argument("--first-run", action="store_true", help="also create the first admin if there is none")
+    demo.add_argument("--participants", type=int, default=15, help="simulated participants (0 for none)")
+    demo.set_defaults(func=cmd_demo)
+
+    alloc = sub.add_parser("allocation", help="print a counterbalanced allocation table")
+    alloc.add_argument("--conditions", required=True, help="comma-separated condition codes")
+    alloc.add_argument("--participants", type=int, required=True)
+    alloc.add_argument("--seed", type=int, required=True)
+    alloc.add_argument("--json", action="store_true")
+    alloc.set_defaults(func=cmd_allocation)
+
+    verify = sub.add_parser("verify-log", help="check a study's event hash chain")
+    verify.add_argument("study", help="study slug")
+    verify.set_defaults(func=cmd_verify_log)
+
+    report = sub.add_parser("report", help="write a study's report and exports")
+    report.add_argument("study", help="study slug")
+    report.add_argument("--out", required=True, help="folder to write into")
+    report.add_argument("--format", default="html,pdf,csv,sav,tex", help="html,pdf,csv,sav,tex,codebook,json")
+    report.set_defaults(func=cmd_report)
