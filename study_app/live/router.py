@@ -27,7 +27,8 @@ from study_app.auth.dependencies import (
 from study_app.db import DbSession
 from study_app.devices import service as pairing
 from study_app.live.manager import LiveManager
-from study_app.studies import service as studies
+from study_app.studies.dependencies import CurrentParticipant, CurrentStudy
+from study_app.studies.models import Participant, Study
 from study_app.templating import render
 from study_app.wizard.exceptions import WizardError
 
@@ -183,18 +184,15 @@ async def camera_socket(websocket: WebSocket) -> None:
 
 
 @router.get("/studies/{slug}/participants/{code}/recordings")
-def recordings_page(request: Request, db: DbSession, user: CurrentExperimenter, slug: str, code: str) -> Response:
-    study = studies.get_study(db, slug=slug)
-    participant = studies.get_participant(db, study=study, code=code)
+def recordings_page(request: Request, user: CurrentExperimenter, study: CurrentStudy,
+                    participant: CurrentParticipant) -> Response:
     settings = request.app.state.settings
     stems = recordings.list_recordings(settings, study_slug=study.slug, participant_code=participant.code)
     items = [{"name": s.name, **json.loads(s.with_suffix(".json").read_text())} for s in stems]
     return render(request, "live/recordings.html", study=study, participant=participant, recordings=items)
 
 
-def _recording_stem(request: Request, db: Session, slug: str, code: str, name: str) -> Any:
-    study = studies.get_study(db, slug=slug)
-    participant = studies.get_participant(db, study=study, code=code)
+def _recording_stem(request: Request, study: Study, participant: Participant, name: str) -> Any:
     settings = request.app.state.settings
     for stem in recordings.list_recordings(settings, study_slug=study.slug, participant_code=participant.code):
         if stem.name == name:
@@ -203,14 +201,14 @@ def _recording_stem(request: Request, db: Session, slug: str, code: str, name: s
 
 
 @router.get("/api/live/recordings/{slug}/{code}/{name}")
-async def recording_data(request: Request, db: DbSession, user: CurrentExperimenter, slug: str, code: str,
-                         name: str) -> Response:
+async def recording_data(request: Request, db: DbSession, user: CurrentExperimenter, study: CurrentStudy,
+                         participant: CurrentParticipant, name: str) -> Response:
     """A recording's frame times and landmarks, and the block's events over the same span: for replay."""
     from study_app.events.bus import event_message
     from study_app.live.recorder import Recording
     from study_app.wizard import service
 
-    stem = _recording_stem(request, db, slug, code, name)
+    stem = _recording_stem(request, study, participant, name)
     recording = await run_in_threadpool(Recording.load, stem)
     events = [event_message(e) for e in service.block_events(db, block_id=int(recording.meta["block_id"]),
                                                                after_seq=0)]
@@ -224,10 +222,10 @@ async def recording_data(request: Request, db: DbSession, user: CurrentExperimen
 
 
 @router.get("/api/live/recordings/{slug}/{code}/{name}/frames/{index}")
-async def recording_frame(request: Request, db: DbSession, user: CurrentExperimenter, slug: str, code: str,
-                          name: str, index: int) -> Response:
+async def recording_frame(request: Request, user: CurrentExperimenter, study: CurrentStudy,
+                          participant: CurrentParticipant, name: str, index: int) -> Response:
     """One recorded frame as JPEG (the AVI is Motion-JPEG, which browsers do not play)."""
-    stem = _recording_stem(request, db, slug, code, name)
+    stem = _recording_stem(request, study, participant, name)
 
     def read() -> bytes | None:
         import cv2
@@ -247,17 +245,16 @@ async def recording_frame(request: Request, db: DbSession, user: CurrentExperime
 
 
 @router.get("/api/live/recordings/{slug}/{code}/{name}/video")
-def recording_video(request: Request, db: DbSession, user: CurrentExperimenter, slug: str, code: str,
-                    name: str) -> Response:
-    stem = _recording_stem(request, db, slug, code, name)
+def recording_video(request: Request, user: CurrentExperimenter, study: CurrentStudy,
+                    participant: CurrentParticipant, name: str) -> Response:
+    stem = _recording_stem(request, study, participant, name)
     return FileResponse(stem.with_suffix(".avi"), media_type="video/x-msvideo", filename=f"{name}.avi")
 
 
 @router.post("/studies/{slug}/participants/{code}/recordings/delete", dependencies=[CsrfChecked])
-def delete_recordings(request: Request, db: DbSession, user: Admin, slug: str, code: str) -> Response:
+def delete_recordings(request: Request, db: DbSession, user: Admin, study: CurrentStudy,
+                      participant: CurrentParticipant) -> Response:
     """Admins only: delete every recording of the participant (audited)."""
-    study = studies.get_study(db, slug=slug)
-    participant = studies.get_participant(db, study=study, code=code)
     manager = _live(request)
     for block in participant.blocks:  # a recording being written would come back
         if block.id in manager.sessions:
@@ -266,4 +263,5 @@ def delete_recordings(request: Request, db: DbSession, user: Admin, slug: str, c
                                                   participant=participant, actor=user.username,
                                                   experimenter_id=user.id)
     db.commit()
-    return RedirectResponse(f"/studies/{slug}/participants/{code}/recordings?deleted={count}", status_code=303)
+    return RedirectResponse(f"/studies/{study.slug}/participants/{participant.code}/recordings?deleted={count}",
+                            status_code=303)

@@ -21,7 +21,6 @@ from typing import Annotated, Any
 import segno
 from fastapi import APIRouter, Form, Request, WebSocket, WebSocketDisconnect
 from fastapi.responses import JSONResponse, RedirectResponse, Response
-from sqlalchemy import select
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
@@ -43,6 +42,7 @@ from study_app.questionnaire.push import console_hub_of, hub_of
 from study_app.questionnaire.schemas import AnswerIn, SubmitIn
 from study_app.questionnaire.validation import AnswerInvalid
 from study_app.studies import service as studies
+from study_app.studies.dependencies import CurrentParticipant, CurrentStudy
 from study_app.studies.models import Participant, Study
 from study_app.templating import render, templates
 
@@ -203,10 +203,7 @@ def _watcher_participant(websocket: WebSocket, slug: str, code: str) -> int | No
     with websocket.app.state.session_factory() as db:
         if websocket_user(websocket, db, csrf=None) is None:  # it only receives nudges: no CSRF token
             return None
-        participant = db.scalar(
-            select(Participant).join(Study).where(Study.slug == slug, Participant.code == code)
-        )
-        return participant.id if participant is not None else None
+        return studies.find_participant_id(db, slug=slug, code=code)
 
 
 @router.websocket("/studies/{slug}/participants/{code}/questionnaires/ws")
@@ -230,11 +227,6 @@ async def console_watch_socket(websocket: WebSocket, slug: str, code: str) -> No
 
 
 # --------------------------------------------------------------------------------------------- console
-
-
-def _participant(db: Session, slug: str, code: str) -> tuple[Study, Participant]:
-    study = studies.get_study(db, slug=slug)
-    return study, studies.get_participant(db, study=study, code=code)
 
 
 def _console_url(study: Study, participant: Participant) -> str:
@@ -292,9 +284,9 @@ def _console_page(
 
 @router.get("/studies/{slug}/participants/{code}/questionnaires")
 def console_page(
-    request: Request, db: DbSession, user: CurrentExperimenter, slug: str, code: str
+    request: Request, db: DbSession, user: CurrentExperimenter, study: CurrentStudy,
+    participant: CurrentParticipant,
 ) -> Response:
-    study, participant = _participant(db, slug, code)
     return _console_page(request, db, study, participant)
 
 
@@ -303,11 +295,10 @@ def pair(
     request: Request,
     db: DbSession,
     user: StudyWriter,
-    slug: str,
-    code: str,
+    study: CurrentStudy,
+    participant: CurrentParticipant,
     pairing_code: Annotated[str, Form()] = "",
 ) -> Response:
-    study, participant = _participant(db, slug, code)
     try:
         device = pairing_service.pair_to_participant(
             db,
@@ -329,8 +320,8 @@ def pair(
 
 
 @router.post("/studies/{slug}/participants/{code}/tablet/unpair", dependencies=[CsrfChecked])
-def unpair(request: Request, db: DbSession, user: StudyWriter, slug: str, code: str) -> Response:
-    study, participant = _participant(db, slug, code)
+def unpair(request: Request, db: DbSession, user: StudyWriter, study: CurrentStudy,
+           participant: CurrentParticipant) -> Response:
     device = pairing_service.unpair_participant(
         db, kind=service.TABLET, study=study, participant=participant, actor=user.username,
         experimenter_id=user.id,
@@ -346,12 +337,11 @@ def open_questionnaire(
     request: Request,
     db: DbSession,
     user: StudyWriter,
-    slug: str,
-    code: str,
+    study: CurrentStudy,
+    participant: CurrentParticipant,
     moment: Annotated[str, Form()],
     language: Annotated[str, Form()] = "",
 ) -> Response:
-    study, participant = _participant(db, slug, code)
     try:
         opened = service.open_questionnaires(
             db,
@@ -383,20 +373,9 @@ def open_questionnaire(
     return RedirectResponse(_console_url(study, participant), status_code=303)
 
 
-def _pair_candidates(db: Session) -> list[Participant]:
-    return list(
-        db.scalars(
-            select(Participant)
-            .join(Study)
-            .where(Participant.excluded.is_(False), Study.status != "archived")
-            .order_by(Study.slug, Participant.code)
-        )
-    )
-
-
 @router.get("/pair")
 def pair_page(request: Request, db: DbSession, user: CurrentExperimenter, code: str = "") -> Response:
-    return render(request, "questionnaire/pair.html", code=code, candidates=_pair_candidates(db))
+    return render(request, "questionnaire/pair.html", code=code, candidates=studies.pairable_participants(db))
 
 
 @router.post("/pair", dependencies=[CsrfChecked])
@@ -415,7 +394,7 @@ def pair_from_qr(
             status_code=400,
             error="Choose the participant to pair the tablet to.",
             code=code,
-            candidates=_pair_candidates(db),
+            candidates=studies.pairable_participants(db),
         )
     study = studies.get_study(db, slug=participant.study.slug)
     participant = studies.get_participant(db, study=study, code=participant.code)
@@ -432,7 +411,7 @@ def pair_from_qr(
             status_code=400,
             error=str(exc),
             code=code,
-            candidates=_pair_candidates(db),
+            candidates=studies.pairable_participants(db),
         )
     hub_of(request.app).notify(device.id, "paired")
     request.session["tablet_notice"] = (

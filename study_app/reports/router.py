@@ -3,12 +3,11 @@ from __future__ import annotations
 from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import JSONResponse, Response
 
-from study_app.audit import record_audit
 from study_app.auth.dependencies import CurrentExperimenter
 from study_app.db import DbSession
 from study_app.reports import service
 from study_app.reports.exceptions import NotEnoughData
-from study_app.studies.service import get_study
+from study_app.studies.dependencies import CurrentStudy
 from study_app.templating import render
 
 router = APIRouter()
@@ -28,8 +27,7 @@ DOWNLOADS = {
 
 
 @router.get("/studies/{slug}/report")
-def report_page(request: Request, db: DbSession, user: CurrentExperimenter, slug: str) -> Response:
-    study = get_study(db, slug=slug)
+def report_page(request: Request, db: DbSession, user: CurrentExperimenter, study: CurrentStudy) -> Response:
     count = service.submitted_count(db, study=study)
     try:
         report = service.build_report(db, study=study)
@@ -48,29 +46,20 @@ def report_page(request: Request, db: DbSession, user: CurrentExperimenter, slug
 
 
 @router.get("/studies/{slug}/report/status")
-def report_status(db: DbSession, user: CurrentExperimenter, slug: str) -> JSONResponse:
-    return JSONResponse({"submitted": service.submitted_count(db, study=get_study(db, slug=slug))})
+def report_status(db: DbSession, user: CurrentExperimenter, study: CurrentStudy) -> JSONResponse:
+    return JSONResponse({"submitted": service.submitted_count(db, study=study)})
 
 
 @router.get("/studies/{slug}/report/{name}")
-def download(db: DbSession, user: CurrentExperimenter, slug: str, name: str) -> Response:
+def download(db: DbSession, user: CurrentExperimenter, study: CurrentStudy, name: str) -> Response:
     if name not in DOWNLOADS:
         raise HTTPException(404, f"No export named {name!r}; exports: {', '.join(DOWNLOADS)}.")
-    study = get_study(db, slug=slug)
     export_format, file_name, media_type = DOWNLOADS[name]
     try:
-        data = service.build_report(db, study=study).file(export_format, file_name)
+        data = service.export_file(db, study=study, export_format=export_format, file_name=file_name,
+                                   actor=user.username, experimenter_id=user.id)
     except NotEnoughData as exc:
         raise HTTPException(409, str(exc)) from exc
-    record_audit(
-        db,
-        actor=user.username,
-        experimenter_id=user.id,
-        action="report.export",
-        study_id=study.id,
-        target=name,
-    )
-    db.commit()
     return Response(
         data,
         media_type=media_type,

@@ -16,6 +16,7 @@ from sqlalchemy.orm import Session
 from study_app.analysis.agreement import wizard_model_agreement
 from study_app.analysis.study import StudyAnalysis, analyze_study
 from study_app.analysis.tidy import TIDY_COLUMNS
+from study_app.audit import record_audit
 from study_app.events.models import Event
 from study_app.questionnaire.library import get_instrument
 from study_app.questionnaire.models import Answer, Response
@@ -250,6 +251,16 @@ def build_report(db: Session, *, study: Study) -> StudyReport:
             _CACHE.popitem(last=False)
     return report
 
+
+
+def export_file(db: Session, *, study: Study, export_format: str, file_name: str, actor: str,
+                experimenter_id: int | None = None) -> bytes:
+    """One file of the study's report and exports (rendered in memory), audited as downloaded."""
+    data = build_report(db, study=study).file(export_format, file_name)
+    record_audit(db, actor=actor, experimenter_id=experimenter_id, action="report.export",
+                 study_id=study.id, target=file_name)
+    db.commit()
+    return data
 
 def _compute_report(db: Session, *, study: Study) -> StudyReport:
     tidy = tidy_from_database(db, study=study)

@@ -162,6 +162,20 @@ def _next_code(study: Study, prefix: str) -> str:
     return f"{prefix}{(max(numbers, default=0) + 1):02d}"
 
 
+def find_participant_id(db: Session, *, slug: str, code: str) -> int | None:
+    """The id of participant `code` of study `slug`, or None (no 404: for sockets that just close)."""
+    return db.scalar(select(Participant.id).join(Study).where(Study.slug == slug, Participant.code == code))
+
+
+def pairable_participants(db: Session) -> list[Participant]:
+    """Participants a tablet can be paired to: not excluded, in a study that is not archived."""
+    return list(db.scalars(
+        select(Participant).join(Study)
+        .where(Participant.excluded.is_(False), Study.status != "archived")
+        .order_by(Study.slug, Participant.code)
+    ))
+
+
 def demographics_from_form(*, age: str = "", gender: str = "") -> dict[str, Any]:
     """The registration form's optional demographics; StudyError for an impossible age."""
     demographics: dict[str, Any] = {}

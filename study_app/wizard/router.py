@@ -21,7 +21,7 @@ from study_app.auth.dependencies import (
 )
 from study_app.db import DbSession
 from study_app.devices import service as pairing
-from study_app.studies import service as studies
+from study_app.studies.dependencies import CurrentParticipant, CurrentStudy
 from study_app.templating import render
 from study_app.wizard import service
 from study_app.wizard.exceptions import WizardError
@@ -51,11 +51,9 @@ def _viser_url(request: Request) -> str | None:
 
 @router.get("/studies/{slug}/participants/{code}/blocks/{period}")
 def console_page(
-    request: Request, db: DbSession, user: CurrentExperimenter, slug: str, code: str, period: int,
-    observe: bool = False,
+    request: Request, db: DbSession, user: CurrentExperimenter, study: CurrentStudy,
+    participant: CurrentParticipant, period: int, observe: bool = False,
 ) -> Response:
-    study = studies.get_study(db, slug=slug)
-    participant = studies.get_participant(db, study=study, code=code)
     try:
         block = service.find_block(db, participant=participant, period=period)
     except WizardError as exc:
