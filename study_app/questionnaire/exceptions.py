@@ -25,3 +25,15 @@ class SubmissionMissingAnswers(QuestionnaireConflict):
     def __init__(self, missing: list[str]) -> None:
         super().__init__(f"Required questions are not answered: {', '.join(missing)}.")
         self.missing = missing
+
+
+class AnswerInvalid(ValueError):
+    """An answer the instrument does not accept; `item_key` and `reason` go into the 422 response."""
+
+    def __init__(self, item_key: str, reason: str) -> None:
+        super().__init__(item_key, reason)
+        self.item_key = item_key
+        self.reason = reason
+
+    def __str__(self) -> str:
+        return f"item {self.item_key!r}: {self.reason}"

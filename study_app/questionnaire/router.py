@@ -32,6 +32,7 @@ from study_app.devices.exceptions import DeviceError, DeviceNotPaired
 from study_app.devices.models import DevicePairing
 from study_app.questionnaire import service
 from study_app.questionnaire.exceptions import (
+    AnswerInvalid,
     QuestionnaireError,
     ResponseClosed,
     ResponseNotFound,
@@ -40,7 +41,6 @@ from study_app.questionnaire.exceptions import (
 from study_app.questionnaire.library import get_instrument
 from study_app.questionnaire.push import console_hub_of, hub_of
 from study_app.questionnaire.schemas import AnswerIn, SubmitIn
-from study_app.questionnaire.validation import AnswerInvalid
 from study_app.studies import service as studies
 from study_app.studies.dependencies import CurrentParticipant, CurrentStudy
 from study_app.studies.models import Participant, Study

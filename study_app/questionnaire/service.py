@@ -24,6 +24,7 @@ from study_app.devices.models import DevicePairing
 from study_app.events.log import append_event
 from study_app.questionnaire.definitions import Instrument
 from study_app.questionnaire.exceptions import (
+    AnswerInvalid,
     QuestionnaireConflict,
     ResponseClosed,
     ResponseNotFound,
@@ -32,7 +33,7 @@ from study_app.questionnaire.exceptions import (
 from study_app.questionnaire.library import get_instrument
 from study_app.questionnaire.models import Answer, Response
 from study_app.questionnaire.schemas import AnswerIn, instrument_view
-from study_app.questionnaire.validation import AnswerInvalid, validate_answer, validate_complete
+from study_app.questionnaire.validation import validate_answer, validate_complete
 from study_app.studies.models import Block, Participant, Study
 
 TABLET = "tablet"

@@ -11,22 +11,11 @@ from collections.abc import Mapping
 from typing import Any
 
 from study_app.questionnaire.definitions import Instrument, Item
+from study_app.questionnaire.exceptions import AnswerInvalid
 from study_app.questionnaire.rules import POINT_TYPES
 
 # Two values closer than this fraction of a step are the same grid position (float noise from clients).
 _STEP_TOLERANCE = 1e-6
-
-
-class AnswerInvalid(ValueError):
-    """An answer the instrument does not accept; `item_key` and `reason` go into the 422 response."""
-
-    def __init__(self, item_key: str, reason: str) -> None:
-        super().__init__(item_key, reason)
-        self.item_key = item_key
-        self.reason = reason
-
-    def __str__(self) -> str:
-        return f"item {self.item_key!r}: {self.reason}"
 
 
 def validate_answer(instrument: Instrument, item_key: str, value: Any) -> int | float | str:

@@ -15,6 +15,7 @@ from study_app.events.log import verify_chain
 from study_app.events.models import Event
 from study_app.questionnaire import service
 from study_app.questionnaire.exceptions import (
+    AnswerInvalid,
     QuestionnaireConflict,
     ResponseClosed,
     ResponseNotFound,
@@ -23,7 +24,6 @@ from study_app.questionnaire.exceptions import (
 from study_app.questionnaire.library import get_instrument
 from study_app.questionnaire.models import Answer, Response
 from study_app.questionnaire.schemas import AnswerIn
-from study_app.questionnaire.validation import AnswerInvalid
 from study_app.studies import service as studies
 
 KIRBY = get_instrument("kirby_hri")

@@ -8,8 +8,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from study_app.questionnaire.exceptions import AnswerInvalid
 from study_app.questionnaire.library import get_instrument
-from study_app.questionnaire.validation import AnswerInvalid, validate_answer, validate_complete
+from study_app.questionnaire.validation import validate_answer, validate_complete
 
 KIRBY = get_instrument("kirby_hri")
 TLX = get_instrument("nasa_tlx")
