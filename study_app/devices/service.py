@@ -237,24 +237,8 @@ def pair_to_participant(
     device = pair_device(
         db, code=code, kind=kind, study=study, participant=participant, label=f"{kind} of {participant.code}"
     )
-    record_audit(
-        db,
-        actor=actor,
-        experimenter_id=experimenter_id,
-        action=f"{kind}.pair",
-        study_id=study.id,
-        target=f"participant:{participant.code}",
-        details={"device_id": device.id},
-    )
-    append_event(
-        db,
-        study_id=study.id,
-        type="device.paired",
-        actor=actor,
-        participant_id=participant.id,
-        payload={"kind": kind, "device_id": device.id},
-    )
-    db.commit()
+    _record(db, device, "pair", "device.paired", study=study, participant=participant, actor=actor,
+            experimenter_id=experimenter_id)
     return device
 
 
@@ -288,25 +272,19 @@ def unpair_participant(
     if device is None:
         return None
     revoke(db, device)
-    record_audit(
-        db,
-        actor=actor,
-        experimenter_id=experimenter_id,
-        action=f"{kind}.unpair",
-        study_id=study.id,
-        target=f"participant:{participant.code}",
-        details={"device_id": device.id},
-    )
-    append_event(
-        db,
-        study_id=study.id,
-        type="device.revoked",
-        actor=actor,
-        participant_id=participant.id,
-        payload={"kind": kind, "device_id": device.id},
-    )
-    db.commit()
+    _record(db, device, "unpair", "device.revoked", study=study, participant=participant, actor=actor,
+            experimenter_id=experimenter_id)
     return device
+
+
+def _record(db: Session, device: DevicePairing, action: str, event_type: str, *, study: Study,
+            participant: Participant, actor: str, experimenter_id: int | None) -> None:
+    """Audit `<kind>.<action>`, append the event (payload: kind, device_id) and commit."""
+    record_audit(db, actor=actor, experimenter_id=experimenter_id, action=f"{device.kind}.{action}",
+                 study_id=study.id, target=f"participant:{participant.code}", details={"device_id": device.id})
+    append_event(db, study_id=study.id, type=event_type, actor=actor, participant_id=participant.id,
+                 payload={"kind": device.kind, "device_id": device.id})
+    db.commit()
 
 
 def resolve_token(db: Session, token: str | None, *, kind: str | None = None) -> DevicePairing | None:
