@@ -49,13 +49,16 @@ def list_recordings(settings: Any, *, study_slug: str, participant_code: str | N
 
 
 def delete_participant_recordings(db: Session, settings: Any, *, study: Any, participant: Any, actor: str,
-                                  experimenter_id: int | None = None) -> int:
+                                  experimenter_id: int | None = None, commit: bool = False) -> int:
     """Delete every recording (video, landmarks, metadata) of a participant; audited. Returns the
-    number of files deleted. The caller commits (the audit row is in its transaction)."""
+    number of files deleted. Commits the audit row if `commit`; else the caller's transaction holds
+    it (a participant's deletion records it with the rest)."""
     folder = participant_dir(settings, study_slug=study.slug, participant_code=participant.code)
     files = [p for p in folder.rglob("*") if p.is_file()] if folder.is_dir() else []
     if folder.is_dir():
         shutil.rmtree(folder)
     record_audit(db, actor=actor, experimenter_id=experimenter_id, action="recordings.delete", study_id=study.id,
                  target=f"participant:{participant.code}", details={"files": len(files)})
+    if commit:
+        db.commit()
     return len(files)

@@ -261,7 +261,6 @@ def delete_recordings(request: Request, db: DbSession, user: Admin, study: Curre
             raise HTTPException(409, "Stop the camera of this participant's block first.")
     count = recordings.delete_participant_recordings(db, request.app.state.settings, study=study,
                                                   participant=participant, actor=user.username,
-                                                  experimenter_id=user.id)
-    db.commit()
+                                                  experimenter_id=user.id, commit=True)
     return RedirectResponse(f"/studies/{study.slug}/participants/{participant.code}/recordings?deleted={count}",
                             status_code=303)
