@@ -16,6 +16,7 @@ import httpx
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "tests"))  # tests/support.py: the login and heartbeat the tests use too
 
 
 def free_port() -> int:

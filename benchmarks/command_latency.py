@@ -21,32 +21,17 @@ import argparse
 import asyncio
 import json
 import os
-import re
 import statistics
 import tempfile
 import time
 from pathlib import Path
 
-import httpx
 from _server import prepare_paper_study, served  # benchmarks/_server.py: the script folder is on sys.path
+from support import http_login  # tests/support.py (on sys.path through _server)
 from websockets.asyncio.client import ClientConnection, connect
 
 PASSWORD = "benchmark password 1"
 COMPRESSION: str | None = None  # what browsers negotiate (permessage-deflate)
-
-
-def login(base: str, username: str) -> tuple[str, str]:
-    """(Cookie header, CSRF token) of a logged-in session."""
-    with httpx.Client(base_url=base) as client:
-        token = re.search(r'name="csrf-token" content="([^"]+)"', client.get("/login").text)
-        assert token is not None
-        client.post("/login", data={"username": username, "password": PASSWORD, "csrf_token": token.group(1)})
-        page = client.get("/studies").text
-        csrf = re.search(r'name="csrf-token" content="([^"]+)"', page)
-        if csrf is None:
-            raise RuntimeError(f"could not log in as {username}")
-        cookie = "; ".join(f"{k}={v}" for k, v in client.cookies.items())
-        return cookie, csrf.group(1)
 
 
 class Client:
@@ -82,7 +67,7 @@ def cpu_seconds(pid: int) -> float:
 async def run(base: str, block_id: int, commands: int, clients: int, server_pid: int,
               compression: str | None) -> dict[str, float | int | str]:
     ws_base = base.replace("http://", "ws://")
-    sessions = [login(base, "wizard")] + [login(base, "observer")] * (clients - 1)
+    sessions = [http_login(base, "wizard", PASSWORD)] + [http_login(base, "observer", PASSWORD)] * (clients - 1)
     connected = []
     for cookie, csrf in sessions:
         ws = await connect(f"{ws_base}/ws/blocks/{block_id}?csrf={csrf}", additional_headers={"Cookie": cookie},

@@ -27,11 +27,11 @@ from pathlib import Path
 
 from _server import REPO, prepare_paper_study, served  # benchmarks/_server.py
 
-sys.path.insert(0, str(REPO / "tests"))
 sys.path.insert(0, str(REPO / "tests" / "robot"))
 
-from deadman_drill import FAILURES, drill, http_login  # noqa: E402  (tests/deadman_drill.py)
+from deadman_drill import FAILURES, drill  # noqa: E402  (tests/deadman_drill.py)
 from rosbridge_server import FakeRosbridgeServer  # noqa: E402  (tests/robot/rosbridge_server.py)
+from support import http_login  # noqa: E402  (tests/support.py)
 
 PASSWORD = "benchmark password 1"
 TARGET_S = {"freeze": 1.0, "close": 0.25, "reset": 0.25}

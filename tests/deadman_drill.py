@@ -13,20 +13,18 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
-import re
 import time
 from dataclasses import dataclass
 from typing import Any, Literal
 from urllib.parse import urlsplit
 
-import httpx
 from freezing_proxy import FreezingProxy
+from support import HEARTBEAT
 from websockets.asyncio.client import ClientConnection, connect
 
 Failure = Literal["freeze", "close", "reset"]
 Controller = Literal["wizard", "remote"]
 FAILURES: tuple[Failure, ...] = ("freeze", "close", "reset")
-HEARTBEAT = '{"type":"heartbeat"}'
 
 
 @dataclass(frozen=True)
@@ -36,24 +34,6 @@ class DrillResult:
     stop_after_s: float  # from the failure to the robot's stop
     reason: str | None  # robot.client_lost's reason, as the observer saw it
     silent_s: float | None  # for a heartbeat miss: how long the server had heard nothing
-
-
-def http_login(base: str, username: str, password: str) -> tuple[str, str]:
-    """(Cookie header, CSRF token) of a console session logged in through the real form."""
-    def csrf(html: str) -> str:
-        match = re.search(r'name="csrf-token" content="([^"]+)"', html)
-        if match is None:
-            raise RuntimeError("the page has no CSRF token")
-        return match.group(1)
-
-    with httpx.Client(base_url=base, follow_redirects=True) as client:
-        client.post("/login", data={"username": username, "password": password,
-                                    "csrf_token": csrf(client.get("/login").text)})
-        studies = client.get("/studies")
-        if studies.url.path != "/studies":
-            raise RuntimeError(f"could not log in as {username}")
-        token = csrf(studies.text)
-        return "; ".join(f"{k}={v}" for k, v in client.cookies.items()), token
 
 
 async def _next(ws: ClientConnection, predicate: Any, timeout: float) -> dict[str, Any]:

@@ -34,6 +34,10 @@ def make_user(db: Session, username: str = "alice", role: str = "experimenter") 
     create_experimenter(db, username=username, password=PASSWORD, role=role)
 
 
+# The dead-man heartbeat of a page that can move the robot (the server echoes it back as is).
+HEARTBEAT = '{"type":"heartbeat"}'
+
+
 @contextmanager
 def heartbeats(ws: Any, interval_s: float = 0.1) -> Iterator[None]:
     """The dead-man heartbeat a console page sends, on a TestClient socket from a thread: without
@@ -43,7 +47,7 @@ def heartbeats(ws: Any, interval_s: float = 0.1) -> Iterator[None]:
     def beat() -> None:
         while not stop.wait(interval_s):
             try:
-                ws.send_text('{"type":"heartbeat"}')
+                ws.send_text(HEARTBEAT)
             except Exception:  # the socket closed: nothing left to keep alive
                 return
 
@@ -60,6 +64,20 @@ def csrf_from(html: str) -> str:
     match = re.search(r'name="csrf-token" content="([^"]+)"', html)
     assert match, "page has no CSRF meta tag"
     return match.group(1)
+
+
+def http_login(base: str, username: str, password: str = PASSWORD) -> tuple[str, str]:
+    """(Cookie header, CSRF token) of a console session logged in through the real form of a server
+    at `base` (for WebSocket clients that are not a browser: benchmarks, live-server tests)."""
+    import httpx
+
+    with httpx.Client(base_url=base, follow_redirects=True) as client:
+        client.post("/login", data={"username": username, "password": password,
+                                    "csrf_token": csrf_from(client.get("/login").text)})
+        studies = client.get("/studies")
+        if studies.url.path != "/studies":
+            raise RuntimeError(f"could not log in as {username}")
+        return "; ".join(f"{k}={v}" for k, v in client.cookies.items()), csrf_from(studies.text)
 
 
 def login(client: TestClient, username: str = "alice", password: str = PASSWORD) -> str:

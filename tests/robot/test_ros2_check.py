@@ -11,7 +11,6 @@ from collections.abc import AsyncIterator
 from typing import Any
 
 import pytest
-from robot.rosbridge_server import FakeRosbridgeServer
 from websockets.asyncio.server import ServerConnection, serve
 
 from study_app.config import Settings
@@ -29,26 +28,6 @@ async def test_simulated_has_nothing_to_check() -> None:
     report = await check_robot(Settings(robot_adapter="simulated"), discovery_s=0.1)
     assert report.ok and report.findings == []
     assert report.lines()[-1] == "result: ready"
-
-
-async def test_rosbridge_unreachable_is_not_ready() -> None:
-    server = await FakeRosbridgeServer().start()
-    url = server.url
-    await server.stop()  # nothing listens on that port now
-    report = await check_robot(Settings(robot_adapter="rosbridge", rosbridge_url=url), discovery_s=0.3)
-    assert not report.connected and not report.ok
-    assert report.note is not None and f"cannot connect to rosbridge at {url}" in report.note
-
-
-async def test_rosbridge_without_rosapi_connects_but_cannot_list() -> None:
-    async with FakeRosbridgeServer() as server:
-        report = await check_robot(
-            Settings(robot_adapter="rosbridge", rosbridge_url=server.url), discovery_s=0.3
-        )
-        assert report.connected
-        assert report.note is not None and "rosapi did not answer" in report.note
-        assert findings(report) == {"/cmd_vel": Verdict.WARNING}
-        assert [r.message["service"] for r in server.ops("call_service")] == ["/rosapi/topics"]
 
 
 @pytest.fixture

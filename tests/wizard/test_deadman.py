@@ -15,9 +15,9 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from deadman_drill import FAILURES, HEARTBEAT, drill, http_login
+from deadman_drill import FAILURES, drill
 from sqlalchemy import select
-from support import PASSWORD, LiveServer, live_server_on, make_user
+from support import HEARTBEAT, PASSWORD, LiveServer, http_login, live_server_on, make_user
 from websockets.asyncio.client import connect
 
 from study_app.devices import service as pairing
