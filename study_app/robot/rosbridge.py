@@ -36,7 +36,7 @@ from websockets.exceptions import ConnectionClosed, WebSocketException
 
 from study_app.robot.base import HEAD_KINDS, CommandStatus
 from study_app.robot.commands import CommandKind
-from study_app.robot.streaming import TICK_TOLERANCE_S, LinkDown, StreamingRobotAdapter, _Motion
+from study_app.robot.streaming import TICK_TOLERANCE_S, LinkDown, Motion, StreamingRobotAdapter
 
 log = logging.getLogger(__name__)
 
@@ -406,7 +406,7 @@ class RosbridgeRobot(StreamingRobotAdapter):
         if not task.cancelled() and (exc := task.exception()) is not None:
             log.error("rosbridge: the reconnect zero failed: %r", exc)
 
-    async def _stream(self, motion: _Motion) -> None:
+    async def _stream(self, motion: Motion) -> None:
         # Before the motion's first message: no zero may follow it from the reconnect window.
         await self._end_zero_window(cancel=False)
         await super()._stream(motion)

@@ -60,7 +60,7 @@ class StreamingConfig(Protocol):
 
 
 @dataclass
-class _Motion:
+class Motion:
     """An open-loop base motion: constant (linear, angular) until `remaining` (m or rad) is used up."""
 
     command: RobotCommand
@@ -105,8 +105,8 @@ class StreamingRobotAdapter(BaseRobotAdapter):
         self._zero_pending = False
         self._base = Channel("base")
         self._head = Channel("head")
-        self._motion: _Motion | None = None
-        self._interrupted: _Motion | None = None
+        self._motion: Motion | None = None
+        self._interrupted: Motion | None = None
         self._head_task: asyncio.Task[None] | None = None
         self._head_segment: _HeadSegment | None = None
         self._x = self._y = self._heading = 0.0
@@ -218,21 +218,21 @@ class StreamingRobotAdapter(BaseRobotAdapter):
 
     # ------------------------------------------------------------ base
 
-    def _make_motion(self, command: RobotCommand) -> _Motion:
+    def _make_motion(self, command: RobotCommand) -> Motion:
         if command.kind is CommandKind.CONTINUE:
             resumed = self._interrupted
             assert resumed is not None
-            return _Motion(command, resumed.rotate, resumed.linear, resumed.angular, resumed.remaining)
+            return Motion(command, resumed.rotate, resumed.linear, resumed.angular, resumed.remaining)
         params, sign = command.params, command.spec.direction
         if command.kind is CommandKind.ROTATE:
             assert params.angle_rad is not None and params.angular_speed_radps is not None
             speed = min(params.angular_speed_radps, self.config.max_angular_speed_radps)
-            return _Motion(command, True, 0.0, sign * speed, params.angle_rad)
+            return Motion(command, True, 0.0, sign * speed, params.angle_rad)
         assert params.distance_m is not None and params.linear_speed_mps is not None
         speed = min(params.linear_speed_mps, self.config.max_linear_speed_mps)
-        return _Motion(command, False, sign * speed, 0.0, params.distance_m)
+        return Motion(command, False, sign * speed, 0.0, params.distance_m)
 
-    def _advance(self, motion: _Motion, now: float) -> None:
+    def _advance(self, motion: Motion, now: float) -> None:
         """Account for the time since the last update: distance used up and, without odometry,
         the dead-reckoned pose."""
         dt = max(0.0, now - motion.last_t)
@@ -243,7 +243,7 @@ class StreamingRobotAdapter(BaseRobotAdapter):
                 self._x, self._y, self._heading, self._v, self._w, dt
             )
 
-    async def _stream(self, motion: _Motion) -> None:
+    async def _stream(self, motion: Motion) -> None:
         period = 1.0 / self.config.publish_rate_hz
         loop = asyncio.get_running_loop()
         motion.last_t = loop.time()
@@ -278,7 +278,7 @@ class StreamingRobotAdapter(BaseRobotAdapter):
             return
         self._finish_motion(motion, CommandStatus.COMPLETED, None)
 
-    def _finish_motion(self, motion: _Motion, status: CommandStatus, detail: str | None) -> None:
+    def _finish_motion(self, motion: Motion, status: CommandStatus, detail: str | None) -> None:
         if self._motion is not motion:
             return
         self._motion = None
