@@ -60,6 +60,15 @@ def heartbeats(ws: Any, interval_s: float = 0.1) -> Iterator[None]:
         thread.join(timeout=2)
 
 
+# A console page opens its socket offering two subprotocols: the app's, which the server accepts,
+# and one that carries the session's CSRF token (so the token is never in a URL or an access log).
+SOCKET_PROTOCOL = "study-app"
+
+
+def socket_protocols(csrf: str) -> list[str]:
+    return [SOCKET_PROTOCOL, f"csrf.{csrf}"]
+
+
 def csrf_from(html: str) -> str:
     match = re.search(r'name="csrf-token" content="([^"]+)"', html)
     assert match, "page has no CSRF meta tag"
