@@ -48,37 +48,85 @@ def reliability_sentence(analysis: StudyAnalysis) -> str:
     return sentence
 
 
+def _reason(row: pd.Series | object, key: str = "reason") -> str | None:
+    """The row's not-estimable reason (a string), or None when the statistic was estimated."""
+    value = row[key] if isinstance(row, pd.Series) else getattr(row, key, None)
+    return value if isinstance(value, str) and value else None
+
+
+def not_estimable(reason: str) -> str:
+    return f"not estimable ({reason})"
+
+
+def uses_greenhouse_geisser(row: pd.Series | object, n_conditions: int) -> bool:
+    """GG-corrected when Mauchly's test rejects sphericity, or could not be run but GG could."""
+    get = row.get if isinstance(row, pd.Series) else lambda key: getattr(row, key, math.nan)
+    if n_conditions < 3 or not _finite(get("eps_gg")):
+        return False
+    mauchly_p = get("mauchly_p")
+    return not _finite(mauchly_p) or mauchly_p < SIGNIFICANCE
+
+
+def _finite(value: object) -> bool:
+    return isinstance(value, int | float) and math.isfinite(value)
+
+
 def _anova_phrase(row: pd.Series, n_conditions: int) -> str:
-    if n_conditions >= 3 and row["mauchly_p"] < SIGNIFICANCE:
+    if _reason(row):
+        return not_estimable(str(_reason(row)))
+    if uses_greenhouse_geisser(row, n_conditions):
         eps = row["eps_gg"]
+        why = "" if _finite(row["mauchly_p"]) else "; sphericity could not be tested"
         return (
             f"{apa.f_test(row['F'], row['df1'] * eps, row['df2'] * eps, row['p_gg'])}, "
-            f"η²p = {apa.bounded(row['np2'])} (Greenhouse-Geisser corrected, ε = {apa.bounded(eps)})"
+            f"η²p = {apa.bounded(row['np2'])} (Greenhouse-Geisser corrected, ε = {apa.bounded(eps)}{why})"
         )
     return f"{apa.f_test(row['F'], row['df1'], row['df2'], row['p'])}, η²p = {apa.bounded(row['np2'])}"
 
 
-def _anova_p(row: pd.Series, n_conditions: int) -> float:
-    if n_conditions >= 3 and row["mauchly_p"] < SIGNIFICANCE:
-        return float(row["p_gg"])
-    return float(row["p"])
+def reported_p(row: pd.Series | object, n_conditions: int) -> float:
+    """The p value the text reports for an F test: GG-corrected where sphericity is doubtful."""
+    get = row.get if isinstance(row, pd.Series) else lambda key: getattr(row, key, math.nan)
+    return float(get("p_gg") if uses_greenhouse_geisser(row, n_conditions) else get("p"))
+
+
+def sample_size_sentence(analysis: StudyAnalysis) -> str:
+    """A warning first thing in the results when a scale's tests have fewer than the minimum."""
+    small = analysis.rm_anova[analysis.rm_anova["n"] < analysis.min_subjects]
+    if small.empty:
+        return ""
+    counts = sorted({int(n) for n in small["n"]})
+    which = "every scale" if len(small) == len(analysis.rm_anova) else _join(list(small["scale"]))
+    numbers = _join([str(n) for n in counts])
+    return (
+        f"Too few participants to test: {which} had only {numbers} participant{'s' if counts != [1] else ''} "
+        f"with a score in every condition, fewer than the {analysis.min_subjects} this report asks for (below "
+        f"{analysis.min_subjects} the Wilcoxon test cannot reach p < .05, and the normality the t-tests and "
+        "ANOVAs assume cannot be judged). The tests below describe these participants; they are not evidence "
+        "for or against an effect."
+    )
 
 
 def anova_sentence(analysis: StudyAnalysis) -> str:
     k = len(analysis.conditions)
-    rows = [row for _, row in analysis.rm_anova.iterrows() if not math.isnan(row["F"])]
-    if not rows:
-        return ""
-    effect = [f"{row['scale']}, {_anova_phrase(row, k)}" for row in rows if _significant(_anova_p(row, k))]
-    none = [f"{row['scale']}, {_anova_phrase(row, k)}" for row in rows if not _significant(_anova_p(row, k))]
-    sentence = f"Repeated-measures ANOVAs with {analysis.within_label} as the within-subjects factor "
-    if effect:
-        sentence += f"showed an effect on {'; '.join(effect)}"
-        if none:
-            sentence += f", but not on {'; '.join(none)}"
-    else:
-        sentence += f"showed no effect on {'; '.join(none)}"
-    return sentence + "."
+    rows = [row for _, row in analysis.rm_anova.iterrows() if not _reason(row)]
+    missing = [f"{row['scale']} ({_reason(row)})" for _, row in analysis.rm_anova.iterrows() if _reason(row)]
+    effect = [f"{row['scale']}, {_anova_phrase(row, k)}" for row in rows if _significant(reported_p(row, k))]
+    none = [f"{row['scale']}, {_anova_phrase(row, k)}" for row in rows if not _significant(reported_p(row, k))]
+    sentence = ""
+    if rows:
+        sentence = f"Repeated-measures ANOVAs with {analysis.within_label} as the within-subjects factor "
+        if effect:
+            sentence += f"showed an effect on {'; '.join(effect)}"
+            if none:
+                sentence += f", but not on {'; '.join(none)}"
+        else:
+            sentence += f"showed no effect on {'; '.join(none)}"
+        sentence += "."
+    if missing:
+        sentence += (" " if sentence else "") + (
+            f"The repeated-measures ANOVA was not estimable for {'; '.join(missing)}.")
+    return sentence
 
 
 def _describe(analysis: StudyAnalysis, scale: str, condition: str) -> str:
@@ -93,6 +141,9 @@ def pairwise_sentence(analysis: StudyAnalysis) -> str:
     correction = CORRECTION_NAMES.get(analysis.padjust, analysis.padjust)
     phrases, differ = [], []
     for row in analysis.pairwise.itertuples():
+        if _reason(row):
+            phrases.append(f"the {row.a} − {row.b} comparison of {row.scale} was {not_estimable(str(_reason(row)))}")
+            continue
         higher, lower = (row.a, row.b) if row.mean_diff >= 0 else (row.b, row.a)
         stats_text = f"{apa.t_test(row.t, row.dof, row.p_corr)}, dz = {apa.number(row.dz)}"
         if _significant(row.p_corr):
@@ -117,11 +168,15 @@ def pairwise_sentence(analysis: StudyAnalysis) -> str:
             f"difference between the two conditions, p < {apa.bounded(SIGNIFICANCE)}."
         )
     family = analysis.family
-    if len(family) > 1:
+    estimable = int(family["p_unc"].notna().sum())
+    left_out = len(family) - estimable
+    if estimable > 1 or (estimable and left_out):
         still = int((family["p_corr"] < SIGNIFICANCE).sum())
+        uncounted = (f"; the {left_out} not estimable comparison{'s are' if left_out != 1 else ' is'} not counted"
+                     if left_out else "")
         sentence += (
-            f" Corrected across the whole family of {len(family)} comparisons ({correction}), "
-            f"{still} of {len(family)} remained significant."
+            f" Corrected across the whole family of {estimable} estimable comparisons ({correction}{uncounted}), "
+            f"{still} of {estimable} remained significant."
         )
     return sentence
 
@@ -129,24 +184,33 @@ def pairwise_sentence(analysis: StudyAnalysis) -> str:
 def carry_over_sentence(analysis: StudyAnalysis) -> str:
     if analysis.mixed_anova is None or analysis.mixed_anova.empty:
         return ""
+    k = len(analysis.conditions)
     interaction = analysis.mixed_anova[analysis.mixed_anova["effect"] == "interaction"]
-    flagged = [
-        f"{row.scale}, {apa.f_test(row.F, row.df1, row.df2, row.p)}, η²p = {apa.bounded(row.np2)}"
-        for row in interaction.itertuples()
-        if _significant(row.p)
-    ]
+    estimable = [row for row in interaction.itertuples() if not _reason(row)]
+    missing = [f"{row.scale} ({_reason(row)})" for row in interaction.itertuples() if _reason(row)]
+    flagged = [row for row in estimable if _significant(reported_p(row, k))]
     between = analysis.between_label
+    ss_name = {3: "type III", 2: "type II"}.get(analysis.ss_type, f"type {analysis.ss_type}")
+    opening = f"A mixed ANOVA ({ss_name} sums of squares) with {between} as a between-subjects factor"
+    tail = f" The interaction was not estimable for {'; '.join(missing)}." if missing else ""
+    if not estimable:
+        return f"{opening} could not estimate the interaction of {between} and {analysis.within_label}.{tail}"
     if not flagged:
-        ps = interaction["p"].dropna()
-        floor = f" (all p ≥ {apa.bounded(ps.min(), 3)})" if len(ps) else ""
+        ps = [reported_p(row, k) for row in estimable]
+        floor = f" (all p ≥ {apa.bounded(min(ps), 3)})" if ps else ""
         return (
-            f"A mixed ANOVA with {between} as a between-subjects factor showed no interaction of {between} "
-            f"and {analysis.within_label} on any scale{floor}, so carry-over effects are unlikely."
+            f"{opening} showed no interaction of {between} and {analysis.within_label} on any scale{floor}, "
+            f"so carry-over effects are unlikely.{tail}"
         )
+    phrases = []
+    for row in flagged:
+        gg = uses_greenhouse_geisser(row, k)
+        eps = row.eps_gg if gg else 1.0
+        phrases.append(f"{row.scale}, {apa.f_test(row.F, row.df1 * eps, row.df2 * eps, reported_p(row, k))}, "
+                       f"η²p = {apa.bounded(row.np2)}" + (" (Greenhouse-Geisser corrected)" if gg else ""))
     return (
-        f"A mixed ANOVA with {between} as a between-subjects factor showed an interaction of {between} "
-        f"and {analysis.within_label} on {'; '.join(flagged)}, a sign of carry-over (or a period "
-        "effect) between the sessions."
+        f"{opening} showed an interaction of {between} and {analysis.within_label} on {'; '.join(phrases)}, "
+        f"a sign of carry-over (or a period effect) between the sessions.{tail}"
     )
 
 
@@ -170,6 +234,7 @@ def results_paragraphs(analysis: StudyAnalysis) -> list[str]:
     """The results in prose, one paragraph each: reliability, ANOVAs, pairwise comparisons, then
     carry-over and the rank tests together."""
     paragraphs = [
+        sample_size_sentence(analysis),
         reliability_sentence(analysis),
         anova_sentence(analysis),
         pairwise_sentence(analysis),

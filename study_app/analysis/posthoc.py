@@ -6,20 +6,26 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from itertools import combinations
+from typing import Any
 
 import numpy as np
 import pandas as pd
 import pingouin as pg
 from scipy import stats
 
-from study_app.analysis.anova import quiet_numerics, wide_scores
+from study_app.analysis.anova import RELATIVE_TOLERANCE, TOO_FEW_SUBJECTS, quiet_numerics, wide_scores
 
 PADJUST_METHODS = ("bonf", "holm", "sidak", "fdr_bh", "fdr_by", "none")
 
 PAIRWISE_COLUMNS = [
     "a", "b", "n", "mean_a", "mean_b", "mean_diff", "ci_low", "ci_high", "t", "dof", "p_unc",
-    "p_corr", "p_bonf", "p_holm", "dz", "hedges_g", "wilcoxon_W", "wilcoxon_p", "rank_biserial",
+    "p_corr", "p_bonf", "p_holm", "dz", "hedges_g", "wilcoxon_W", "wilcoxon_p", "rank_biserial", "reason",
+    "wilcoxon_reason",
 ]
+
+# Why a pairwise statistic is not estimable (the JSON's ``reason`` / ``wilcoxon_reason``).
+SAME_DIFFERENCE = "no variance in the differences: every subject's difference is the same"
+ALL_DIFFERENCES_ZERO = "every difference is zero"
 
 
 def adjust_pvalues(p_values: Sequence[float] | np.ndarray, method: str) -> np.ndarray:
@@ -48,35 +54,39 @@ def rank_biserial(differences: np.ndarray) -> float:
     return float((positive - negative) / (positive + negative))
 
 
-def _compare_pair(a: np.ndarray, b: np.ndarray, ci: float) -> dict[str, float]:
+def _compare_pair(a: np.ndarray, b: np.ndarray, ci: float) -> dict[str, Any]:
+    """One pair's tests; a statistic that cannot be estimated is NaN with its reason, never inf."""
     differences = a - b
     n = differences.size
+    result: dict[str, Any] = {
+        "n": n, "mean_a": float(a.mean()), "mean_b": float(b.mean()), "mean_diff": float(differences.mean()),
+        "ci_low": np.nan, "ci_high": np.nan, "t": np.nan, "dof": float(n - 1), "p_unc": np.nan, "dz": np.nan,
+        "hedges_g": np.nan, "wilcoxon_W": np.nan, "wilcoxon_p": np.nan, "rank_biserial": np.nan,
+        "reason": None, "wilcoxon_reason": None,
+    }
+    if n < 2:
+        result.update(dof=np.nan, reason=TOO_FEW_SUBJECTS, wilcoxon_reason=TOO_FEW_SUBJECTS)
+        return result
     with quiet_numerics():
-        test = stats.ttest_rel(a, b)
-        interval = test.confidence_interval(confidence_level=ci)
-        sd_diff = differences.std(ddof=1)
-        hedges = float(pg.compute_effsize(a, b, paired=True, eftype="hedges"))
+        sd_diff = float(differences.std(ddof=1))
+        spread = float(np.sqrt(((np.concatenate([a, b]) - np.concatenate([a, b]).mean()) ** 2).sum()))
+        # Rounding leaves "equal" differences 1e-16 apart: t would be 1e16 and p 0.
+        if sd_diff <= RELATIVE_TOLERANCE * max(spread, abs(float(differences.mean()))):
+            result["reason"] = SAME_DIFFERENCE
+        else:
+            test = stats.ttest_rel(a, b)
+            interval = test.confidence_interval(confidence_level=ci)
+            result.update(ci_low=float(interval.low), ci_high=float(interval.high), t=float(test.statistic),
+                          p_unc=float(test.pvalue), dz=float(differences.mean() / sd_diff))
+        if a.std(ddof=1) + b.std(ddof=1) > 0:  # d_av's denominator: the conditions' own SDs
+            result["hedges_g"] = float(pg.compute_effsize(a, b, paired=True, eftype="hedges"))
         if np.any(differences != 0):
             signed_rank = stats.wilcoxon(a, b)
-            w_stat, w_p = float(signed_rank.statistic), float(signed_rank.pvalue)
+            result.update(wilcoxon_W=float(signed_rank.statistic), wilcoxon_p=float(signed_rank.pvalue),
+                          rank_biserial=rank_biserial(differences))
         else:
-            w_stat, w_p = np.nan, np.nan
-    return {
-        "n": n,
-        "mean_a": float(a.mean()),
-        "mean_b": float(b.mean()),
-        "mean_diff": float(differences.mean()),
-        "ci_low": float(interval.low),
-        "ci_high": float(interval.high),
-        "t": float(test.statistic),
-        "dof": float(test.df),
-        "p_unc": float(test.pvalue),
-        "dz": float(differences.mean() / sd_diff) if sd_diff > 0 else np.nan,
-        "hedges_g": hedges,
-        "wilcoxon_W": w_stat,
-        "wilcoxon_p": w_p,
-        "rank_biserial": rank_biserial(differences),
-    }
+            result["wilcoxon_reason"] = ALL_DIFFERENCES_ZERO
+    return result
 
 
 def pairwise_comparisons(
@@ -95,14 +105,14 @@ def pairwise_comparisons(
     difference at full precision), ``t, dof, p_unc, p_corr`` (by ``padjust`` across the pairs),
     ``p_bonf, p_holm``, ``dz`` (mean difference / SD of differences), ``hedges_g`` (pingouin's
     paired Hedges g: d_av with the small-sample correction), and the Wilcoxon signed-rank
-    ``wilcoxon_W, wilcoxon_p`` with its matched-pairs ``rank_biserial`` correlation.
+    ``wilcoxon_W, wilcoxon_p`` with its matched-pairs ``rank_biserial`` correlation. ``reason``
+    (``wilcoxon_reason``) says why the t-test (the Wilcoxon test) is not estimable, else None; a
+    not-estimable p is NaN and is left out of the correction (the family is the estimable tests).
     """
     if padjust not in PADJUST_METHODS:
         raise ValueError(f"padjust must be one of {list(PADJUST_METHODS)}; got {padjust!r}")
     conditions = list(conditions or pd.unique(data[within]))
     wide = wide_scores(data, dv=dv, within=within, subject=subject, conditions=conditions)
-    if len(wide) < 2:
-        raise ValueError(f"needs at least two subjects with every level of '{within}'; got {len(wide)}")
     records = []
     for a, b in condition_pairs(conditions):
         record: dict[str, object] = {"a": a, "b": b}
@@ -129,18 +139,26 @@ def friedman_test(
     if k < 3:
         raise ValueError(f"Friedman's test needs three or more conditions; got {k}")
     if n < 2:
-        raise ValueError(f"needs at least two subjects with every level of '{within}'; got {n}")
+        return {"chi2": np.nan, "dof": float(k - 1), "p": np.nan, "kendall_w": np.nan, "n": n,
+                "reason": TOO_FEW_SUBJECTS}
     with quiet_numerics():
         result = stats.friedmanchisquare(*(wide[c].to_numpy(float) for c in conditions))
     chi2 = float(result.statistic)
+    if not np.isfinite(chi2):  # every subject's ranks tied throughout: the tie correction divides by 0
+        return {"chi2": np.nan, "dof": float(k - 1), "p": np.nan, "kendall_w": np.nan, "n": n,
+                "reason": "every subject rates all conditions the same"}
     return {"chi2": chi2, "dof": float(k - 1), "p": float(result.pvalue), "kendall_w": chi2 / (n * (k - 1)),
-            "n": n}
+            "n": n, "reason": None}
 
 
 def family_comparisons(pairwise_by_scale: dict[str, pd.DataFrame], *, padjust: str = "bonf") -> pd.DataFrame:
-    """All scales' pairwise tests as one family: p corrected across every scale and pair."""
+    """All scales' pairwise tests as one family: p corrected across every scale and pair.
+
+    Not-estimable tests (p NaN) stay in the table with their reason but are not counted in the
+    family size of the correction.
+    """
     frames = [table.assign(scale=scale) for scale, table in pairwise_by_scale.items()]
-    columns = ["scale", "a", "b", "t", "dof", "p_unc"]
+    columns = ["scale", "a", "b", "n", "t", "dof", "p_unc", "reason"]
     if not frames:
         return pd.DataFrame(columns=columns + ["p_corr", "p_bonf", "p_holm"])
     family = pd.concat(frames, ignore_index=True)[columns]

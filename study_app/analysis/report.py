@@ -19,7 +19,7 @@ from markupsafe import Markup
 
 from study_app.analysis import apa
 from study_app.analysis.descriptives import demographics_sentence, demographics_summary
-from study_app.analysis.narrative import CORRECTION_NAMES, results_paragraphs
+from study_app.analysis.narrative import CORRECTION_NAMES, not_estimable, results_paragraphs
 from study_app.analysis.plots import (
     figure_svg,
     order_interaction_figure,
@@ -27,7 +27,7 @@ from study_app.analysis.plots import (
     plot_scale_ratings,
 )
 from study_app.analysis.report_template import REPORT_TEMPLATE
-from study_app.analysis.study import StudyAnalysis
+from study_app.analysis.study import SS_TYPE_NAMES, StudyAnalysis
 
 __all__ = ["render_html_report", "render_pdf", "report_figures"]
 
@@ -63,6 +63,20 @@ def _p_cell(p: float) -> str:
     return text[4:] if text.startswith("p = ") else text[2:]
 
 
+def _reason_of(row: Any, key: str = "reason") -> str | None:
+    value = getattr(row, key, None)
+    return value if isinstance(value, str) and value else None
+
+
+def _statistic_cell(value: float, row: Any, key: str = "reason", digits: int = 2) -> str:
+    """A test statistic, or "not estimable (why)" in its place."""
+    reason = _reason_of(row, key)
+    return not_estimable(reason) if reason else apa.number(value, digits)
+
+
+COMPLETE_CASES = "n = participants with a score in every condition (complete cases)"
+
+
 def _reliability_table(analysis: StudyAnalysis, number: int) -> Table:
     rows: list[list[str]] = []
     starts: list[int] = []
@@ -84,7 +98,8 @@ def _reliability_table(analysis: StudyAnalysis, number: int) -> Table:
         ["Scale", "Responses", _i("k"), _i("n"), _i("α"), "95% CI", "Std. α", "Spearman-Brown", ""],
         rows,
         note=(f"Cronbach's α with Feldt's 95% confidence interval; pooled = every participant × "
-              f"condition as a case. Spearman-Brown for two-item scales. Threshold {analysis.threshold:g}."),
+              f"condition as a case; n = cases with every item of the scale answered. Spearman-Brown for "
+              f"two-item scales. Threshold {analysis.threshold:g}."),
         anchor="reliability", group_rows=starts,
     )
 
@@ -103,7 +118,9 @@ def _descriptives_table(analysis: StudyAnalysis, number: int) -> Table:
             ])
     return Table(number, "Scale scores by condition",
                  ["Scale", analysis.within_label.capitalize(), _i("n"), _i("M"), _i("SD"), _i("Mdn"),
-                  "Quartiles", "Range"], rows, anchor="descriptives", group_rows=starts)
+                  "Quartiles", "Range"], rows, anchor="descriptives", group_rows=starts,
+                 note=("n = participants with a score in that condition: every available score is used here, "
+                       "while the tests use complete cases only (their own n)."))
 
 
 def _rm_anova_table(analysis: StudyAnalysis, number: int) -> Table:
@@ -115,23 +132,30 @@ def _rm_anova_table(analysis: StudyAnalysis, number: int) -> Table:
         headers += ["Mauchly " + _i("W"), _i("p"), _i("ε") + Markup("<sub>GG</sub>"), _i("p") + Markup("<sub>GG</sub>"),
                     _i("ε") + Markup("<sub>HF</sub>"), _i("p") + Markup("<sub>HF</sub>")]
     rows = []
+    skipped = []
     for row in analysis.rm_anova.itertuples():
-        cells = [row.scale, str(row.n), apa.number(row.F), apa.degrees(row.df1), apa.degrees(row.df2),
+        cells = [row.scale, str(row.n), _statistic_cell(row.F, row), apa.degrees(row.df1), apa.degrees(row.df2),
                  _p_cell(row.p), apa.bounded(row.np2), apa.bounded(row.ges)]
         if three_or_more:
             cells += [apa.bounded(row.mauchly_W), _p_cell(row.mauchly_p), apa.bounded(row.eps_gg),
                       _p_cell(row.p_gg), apa.bounded(row.eps_hf), _p_cell(row.p_hf)]
+            if _reason_of(row, "sphericity_reason") and not _reason_of(row):
+                skipped.append(f"{row.scale}: {row.sphericity_reason}")
         rows.append(cells)
     note = (f"One-way repeated-measures ANOVA per scale, {analysis.within_label} within subjects; "
-            "participants missing a condition's score are left out of that scale. η²p partial, η²G generalized.")
+            f"{COMPLETE_CASES}. η²p partial, η²G generalized.")
     if three_or_more:
-        note += " Sphericity: Mauchly's test; Greenhouse-Geisser and Huynh-Feldt corrections."
+        note += (" Sphericity: Mauchly's test; Greenhouse-Geisser and Huynh-Feldt corrections (an HF ε above 1 "
+                 "counts as 1 for its p).")
+    if skipped:
+        note += f" Sphericity tests skipped where they cannot be computed ({'; '.join(skipped)})."
     return Table(number, "Repeated-measures ANOVA of each scale", headers, rows, note=note, anchor="anova")
 
 
 def _mixed_table(analysis: StudyAnalysis, number: int) -> Table | None:
     if analysis.mixed_anova is None or analysis.mixed_anova.empty:
         return None
+    three_or_more = len(analysis.conditions) >= 3
     rows: list[list[str]] = []
     starts: list[int] = []
     for scale in analysis.scales:
@@ -140,15 +164,38 @@ def _mixed_table(analysis: StudyAnalysis, number: int) -> Table | None:
         for index, row in enumerate(part.itertuples()):
             source = {"between": analysis.between_label, "within": analysis.within_label,
                       "interaction": f"{analysis.between_label} × {analysis.within_label}"}[row.effect]
-            rows.append([scale if index == 0 else "", str(source), apa.number(row.SS), apa.degrees(row.df1),
-                         apa.degrees(row.df2), apa.number(row.F), _p_cell(row.p), apa.bounded(row.np2),
-                         apa.bounded(row.ges)])
+            cells = [scale if index == 0 else "", str(source), str(row.n), apa.number(row.SS), apa.degrees(row.df1),
+                     apa.degrees(row.df2), _statistic_cell(row.F, row), _p_cell(row.p), apa.bounded(row.np2),
+                     apa.bounded(row.ges)]
+            if three_or_more:
+                corrected = row.effect != "between"
+                cells += ([apa.bounded(row.eps_gg), _p_cell(row.p_gg), apa.bounded(row.eps_hf), _p_cell(row.p_hf)]
+                          if corrected else ["", "", "", ""])
+            rows.append(cells)
+    headers: list[Markup | str] = [
+        "Scale", "Effect", _i("n"), _i("SS"), _i("df") + Markup("<sub>1</sub>"), _i("df") + Markup("<sub>2</sub>"),
+        _i("F"), _i("p"), _i("η") + Markup("²<sub>p</sub>"), _i("η") + Markup("²<sub>G</sub>")]
+    if three_or_more:
+        headers += [_i("ε") + Markup("<sub>GG</sub>"), _i("p") + Markup("<sub>GG</sub>"),
+                    _i("ε") + Markup("<sub>HF</sub>"), _i("p") + Markup("<sub>HF</sub>")]
+    ss_name = SS_TYPE_NAMES.get(analysis.ss_type, f"type {analysis.ss_type}")
+    group_sizes = "; ".join(
+        f"{scale}: " + ", ".join(f"{group} n = {count}" for group, count in analysis.groups.get(scale, {}).items())
+        for scale in analysis.scales if analysis.groups.get(scale))
+    note = (f"{ss_name[0].upper()}{ss_name[1:]} sums of squares"
+            + (" (sum-to-zero contrasts, as SPSS, JASP and R's afex report)" if analysis.ss_type == 3 else
+               " (within effect from the size-weighted mean of the groups)")
+            + f"; {COMPLETE_CASES} and a {analysis.between_label}"
+            + (f" ({group_sizes})" if group_sizes else "") + ". "
+            + (f"Greenhouse-Geisser and Huynh-Feldt corrections for the effects with {analysis.within_label}. "
+               if three_or_more else "")
+            + f"A {analysis.between_label} × {analysis.within_label} interaction indicates carry-over.")
+    if analysis.missing_between:
+        note += (f" Left out for a blank {analysis.between_label}: {', '.join(analysis.missing_between)} "
+                 "(also left out of every other test).")
     return Table(
-        number, f"Mixed ANOVA with {analysis.between_label} between subjects",
-        ["Scale", "Effect", _i("SS"), _i("df") + Markup("<sub>1</sub>"), _i("df") + Markup("<sub>2</sub>"),
-         _i("F"), _i("p"), _i("η") + Markup("²<sub>p</sub>"), _i("η") + Markup("²<sub>G</sub>")],
-        rows, note=f"A {analysis.between_label} × {analysis.within_label} interaction indicates carry-over.",
-        anchor="mixed", group_rows=starts,
+        number, f"Mixed ANOVA with {analysis.between_label} between subjects ({ss_name} sums of squares)",
+        headers, rows, note=note, anchor="mixed", group_rows=starts,
     )
 
 
@@ -184,9 +231,9 @@ def _pairwise_table(analysis: StudyAnalysis, number: int) -> Table:
             starts.append(len(rows))
         rows.append([
             row.scale if row.scale != previous else "", f"{row.a} − {row.b}", str(row.n), apa.number(row.mean_diff),
-            _ci(row.ci_low, row.ci_high), apa.number(row.t), apa.degrees(row.dof), *_p_cells(analysis, row),
-            apa.number(row.dz), apa.number(row.hedges_g), apa.number(row.wilcoxon_W, 1), _p_cell(row.wilcoxon_p),
-            apa.bounded(row.rank_biserial),
+            _ci(row.ci_low, row.ci_high), _statistic_cell(row.t, row), apa.degrees(row.dof), *_p_cells(analysis, row),
+            apa.number(row.dz), apa.number(row.hedges_g), _statistic_cell(row.wilcoxon_W, row, "wilcoxon_reason", 1),
+            _p_cell(row.wilcoxon_p), apa.bounded(row.rank_biserial),
         ])
         previous = row.scale
     return Table(
@@ -195,7 +242,8 @@ def _pairwise_table(analysis: StudyAnalysis, number: int) -> Table:
          *_p_headers(analysis), _i("d") + Markup("<sub>z</sub>"), "Hedges " + _i("g"), "Wilcoxon " + _i("W"),
          _i("p"), _i("r") + Markup("<sub>rb</sub>")],
         rows,
-        note=("Paired t-tests, a minus b; p corrected across the pairs of each scale. dz = mean difference / "
+        note=(f"Paired t-tests, a minus b; {COMPLETE_CASES}; p corrected across the estimable pairs of each "
+              "scale (a not estimable test is not counted). dz = mean difference / "
               "SD of differences; Hedges g = d_av with small-sample correction. Wilcoxon signed-rank "
               "(uncorrected) with matched-pairs rank-biserial r."),
         anchor="pairwise", group_rows=starts,
@@ -203,23 +251,52 @@ def _pairwise_table(analysis: StudyAnalysis, number: int) -> Table:
 
 
 def _family_table(analysis: StudyAnalysis, number: int) -> Table:
-    rows = [[row.scale, f"{row.a} − {row.b}", apa.number(row.t), apa.degrees(row.dof), *_p_cells(analysis, row)]
+    rows = [[row.scale, f"{row.a} − {row.b}", str(row.n), _statistic_cell(row.t, row), apa.degrees(row.dof),
+             *_p_cells(analysis, row)]
             for row in analysis.family.itertuples()]
+    estimable = int(analysis.family["p_unc"].notna().sum())
+    left_out = len(analysis.family) - estimable
+    note = f"p values corrected across the {estimable} estimable tests of all scales"
+    if left_out:
+        note += (f"; the family size counts only estimable tests, so the {left_out} not estimable "
+                 f"test{'s are' if left_out != 1 else ' is'} listed but not counted")
     return Table(
         number, "The family of comparisons across all scales",
-        ["Scale", "Comparison", _i("t"), _i("df"), *_p_headers(analysis)],
-        rows, note=f"p values corrected across all {len(analysis.family)} tests of all scales.", anchor="family",
+        ["Scale", "Comparison", _i("n"), _i("t"), _i("df"), *_p_headers(analysis)],
+        rows, note=note + f". Here {COMPLETE_CASES}.", anchor="family",
     )
 
 
 def _friedman_table(analysis: StudyAnalysis, number: int) -> Table | None:
     if analysis.friedman is None:
         return None
-    rows = [[row.scale, str(row.n), apa.number(row.chi2), apa.degrees(row.dof), _p_cell(row.p),
+    rows = [[row.scale, str(row.n), _statistic_cell(row.chi2, row), apa.degrees(row.dof), _p_cell(row.p),
              apa.bounded(row.kendall_w)] for row in analysis.friedman.itertuples()]
     return Table(number, "Friedman tests across conditions",
                  ["Scale", _i("n"), _i("χ") + Markup("²"), _i("df"), _i("p"), "Kendall " + _i("W")],
-                 rows, anchor="friedman")
+                 rows, note=f"Here {COMPLETE_CASES}.", anchor="friedman")
+
+
+def _left_out_table(analysis: StudyAnalysis, number: int) -> Table | None:
+    """Missing data: per scale, who is not in the tests and why (the descriptives keep their scores)."""
+    if analysis.left_out.empty:
+        return None
+    rows: list[list[str]] = []
+    starts: list[int] = []
+    for scale in analysis.scales:
+        part = analysis.left_out[analysis.left_out["scale"] == scale]
+        if part.empty:
+            continue
+        starts.append(len(rows))
+        rows += [[scale if index == 0 else "", row.participant, row.reason]
+                 for index, row in enumerate(part.itertuples())]
+    return Table(
+        number, "Participants left out of the tests (missing data)", ["Scale", "Participant", "Why"], rows,
+        note=("Left out of that scale's repeated-measures and mixed ANOVA, pairwise and Friedman tests (complete "
+              "cases); their available scores are still in the descriptives, their complete answers in the "
+              "reliability. A score needs at least half of the scale's items answered."),
+        anchor="missing", group_rows=starts,
+    )
 
 
 def _item_table(analysis: StudyAnalysis, number: int) -> Table:
@@ -286,6 +363,12 @@ def _design_rows(analysis: StudyAnalysis, design: Mapping[str, Any] | None) -> l
     if analysis.orders:
         rows.append([f"{(analysis.between_label or 'order').capitalize()}s",
                      "; ".join(f"{order} (n = {count})" for order, count in analysis.orders.items())])
+    if analysis.mixed_anova is not None:
+        rows.append(["Mixed ANOVA", f"{SS_TYPE_NAMES.get(analysis.ss_type)} sums of squares, "
+                     f"{analysis.between_label} between subjects"])
+    rows.append(["Smallest sample tested without a warning",
+                 f"{analysis.min_subjects} participants with complete data (below that the Wilcoxon test "
+                 "cannot reach p < .05)"])
     for key, value in (design or {}).items():
         if isinstance(value, Mapping):
             value = "; ".join(f"{k}: {v}" for k, v in value.items())
@@ -329,6 +412,7 @@ def render_html_report(
 
     add(lambda n: _reliability_table(analysis, n))
     add(lambda n: _descriptives_table(analysis, n))
+    add(lambda n: _left_out_table(analysis, n))
     add(lambda n: _rm_anova_table(analysis, n))
     add(lambda n: _mixed_table(analysis, n))
     add(lambda n: _pairwise_table(analysis, n))

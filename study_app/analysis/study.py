@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from study_app.analysis.anova import mixed_anova, rm_anova, wide_scores
+from study_app.analysis.anova import MIXED_COLUMNS, SS_TYPES, complete_subjects, mixed_anova, rm_anova
 from study_app.analysis.descriptives import describe_scores
 from study_app.analysis.posthoc import (
     PADJUST_METHODS,
@@ -29,13 +29,29 @@ from study_app.analysis.tidy import validate_tidy
 
 RM_ANOVA_COLUMNS = [
     "scale", "n", "k", "F", "df1", "df2", "p", "np2", "ges", "SS_effect", "SS_subjects", "SS_error",
-    "mauchly_W", "mauchly_chi2", "mauchly_dof", "mauchly_p", "eps_gg", "p_gg", "eps_hf", "p_hf",
+    "mauchly_W", "mauchly_chi2", "mauchly_dof", "mauchly_p", "eps_gg", "p_gg", "eps_hf", "p_hf", "reason",
+    "sphericity_reason",
 ]
+MIXED_TABLE_COLUMNS = ["scale", *MIXED_COLUMNS]
+LEFT_OUT_COLUMNS = ["scale", "participant", "reason"]
+
+# Fewer complete subjects than this and the report warns: below 6, the Wilcoxon signed-rank test
+# cannot reach p < .05 at all (its smallest two-sided exact p with 5 pairs is 2 / 2^5 = .0625), and
+# the normality the t-tests and ANOVAs rest on cannot be judged from a handful of differences.
+MIN_SUBJECTS = 6
+
+SS_TYPE_NAMES = {3: "type III", 2: "type II"}
 
 
 @dataclass
 class StudyAnalysis:
-    """Everything :func:`analyze_study` computed. Tables are long DataFrames with a ``scale`` column."""
+    """Everything :func:`analyze_study` computed. Tables are long DataFrames with a ``scale`` column.
+
+    ``n`` everywhere: descriptives and reliability use every available score; the tests (rm and
+    mixed ANOVA, pairwise, Friedman, the family) use complete cases, the participants with a score
+    in every condition (and, with a mixed ANOVA, a between-group value). ``left_out`` lists per scale
+    who is missing from the tests and why.
+    """
 
     conditions: list[str]
     scales: list[str]
@@ -59,23 +75,40 @@ class StudyAnalysis:
     family: pd.DataFrame
     orders: dict[str, int] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    ss_type: int = 3
+    min_subjects: int = MIN_SUBJECTS
+    missing_between: list[str] = field(default_factory=list)
+    left_out: pd.DataFrame = field(default_factory=lambda: pd.DataFrame(columns=LEFT_OUT_COLUMNS))
+    groups: dict[str, dict[str, int]] = field(default_factory=dict)  # scale -> group -> complete subjects
 
     def to_json_dict(self) -> dict[str, Any]:
-        """The CLI contract: numbers at full double precision, NaN as null."""
-        return {
+        """The CLI contract: numbers at full double precision, NaN as null, a reason where not estimable."""
+        result: dict[str, Any] = {
             "n_subjects": int(self.n_subjects),
+            "ss_type": self.ss_type,
+            "min_subjects": self.min_subjects,
             "scales": {scale: self._scale_json(scale) for scale in self.scales},
             "family": {
                 "padjust": self.padjust,
+                "n_tests": int(self.family["p_unc"].notna().sum()),
                 "tests": [
-                    {key: _json_value(row[key]) for key in ("scale", "a", "b", "t", "dof", "p_unc", "p_corr")}
+                    {key: _json_value(row[key])
+                     for key in ("scale", "a", "b", "n", "t", "dof", "p_unc", "p_corr", "reason")}
                     for row in self.family.to_dict("records")
                 ],
             },
+            "notes": list(self.notes),
         }
+        if self.between_label is not None:
+            result["missing_between"] = {"n": len(self.missing_between), "subjects": list(self.missing_between)}
+        return result
 
     def _scale_json(self, scale: str) -> dict[str, Any]:
+        left_out = self.left_out[self.left_out["scale"] == scale]
         entry: dict[str, Any] = {
+            "n_complete": int(self.rm_anova.set_index("scale").loc[scale, "n"]),
+            "left_out": [{"participant": row["participant"], "reason": row["reason"]}
+                         for row in left_out.to_dict("records")],
             "reliability": self._reliability_json(scale),
             "descriptives": {
                 row["condition"]: {key: _json_value(row[key]) for key in ("mean", "sd", "n")}
@@ -85,16 +118,28 @@ class StudyAnalysis:
         }
         if self.mixed_anova is not None:
             rows = self.mixed_anova[self.mixed_anova["scale"] == scale]
+            three_or_more = len(self.conditions) >= 3
             entry["mixed_anova"] = {
                 _effect_name(row["effect"], self.between_label, self.within_label): {
-                    key: _json_value(row[key]) for key in ("SS", "df1", "df2", "F", "p", "np2", "ges")
+                    key: _json_value(row[key])
+                    for key in ("SS", "df1", "df2", "F", "p", "np2", "ges", "n", "ss_type", "reason")
+                    + (("eps_gg", "p_gg", "eps_hf", "p_hf", "mauchly_W", "mauchly_p", "sphericity_reason")
+                       if three_or_more and row["effect"] != "between" else ())
                 }
                 for row in rows.to_dict("records")
             }
+            entry["groups"] = dict(self.groups.get(scale, {}))
         entry["pairwise"] = [
-            {key: _json_value(row[key]) for key in ("a", "b", "t", "dof", "p_unc", "p_corr", "dz", "hedges_g")}
+            {key: _json_value(row[key])
+             for key in ("a", "b", "n", "mean_diff", "ci_low", "ci_high", "t", "dof", "p_unc", "p_corr", "dz",
+                         "hedges_g", "reason", "wilcoxon_W", "wilcoxon_p", "wilcoxon_reason")}
             for row in self.pairwise[self.pairwise["scale"] == scale].to_dict("records")
         ]
+        if self.friedman is not None:
+            rows = self.friedman[self.friedman["scale"] == scale]
+            if not rows.empty:
+                entry["friedman"] = {key: _json_value(rows.iloc[0][key])
+                                     for key in ("chi2", "dof", "p", "kendall_w", "n", "reason")}
         return entry
 
     def _reliability_json(self, scale: str) -> dict[str, Any] | None:
@@ -108,9 +153,9 @@ class StudyAnalysis:
 
     def _rm_anova_json(self, scale: str) -> dict[str, Any]:
         row = self.rm_anova.set_index("scale").loc[scale]
-        keys = ["F", "df1", "df2", "p", "np2", "ges"]
+        keys = ["F", "df1", "df2", "p", "np2", "ges", "n", "reason"]
         if len(self.conditions) >= 3:
-            keys += ["eps_gg", "p_gg"]
+            keys += ["eps_gg", "p_gg", "eps_hf", "p_hf", "mauchly_W", "mauchly_p", "sphericity_reason"]
         return {key: _json_value(row[key]) for key in keys}
 
     def scale_table(self, table: str, scale: str) -> pd.DataFrame:
@@ -173,10 +218,34 @@ def _score_table(tidy: pd.DataFrame, min_fraction: float) -> pd.DataFrame:
     return scores[["participant", "condition", "period", "order", "scale", "score", "n_items"]]
 
 
-def _empty_rm_row(scale: str, n: int, k: int) -> dict[str, Any]:
-    row: dict[str, Any] = dict.fromkeys(RM_ANOVA_COLUMNS, np.nan)
-    row.update(scale=scale, n=n, k=k)
-    return row
+def _left_out_of_tests(
+    scores: pd.DataFrame, tidy: pd.DataFrame, *, conditions: list[str], missing_between: list[str],
+    between_label: str | None, min_fraction: float,
+) -> pd.DataFrame:
+    """Per scale, who is missing from the tests (complete cases) and why; descriptives keep them."""
+    records = []
+    blank = set(missing_between)
+    for scale in pd.unique(scores["scale"]):
+        part = scores[scores["scale"] == scale]
+        k_items = tidy.loc[tidy["scale"] == scale, "item"].nunique()
+        answered = part.set_index(["participant", "condition"])["n_items"].to_dict()
+        has_score = part.dropna(subset=["score"]).groupby("participant")["condition"].agg(set).to_dict()
+        for participant in pd.unique(tidy["participant"]):
+            reasons = []
+            for condition in conditions:
+                if condition in has_score.get(participant, set()):
+                    continue
+                given = int(answered.get((participant, condition), 0))
+                if given == 0:
+                    reasons.append(f"no answers in {condition}")
+                else:
+                    reasons.append(f"{given} of {k_items} items answered in {condition} "
+                                   f"(needs at least {min_fraction:.0%})")
+            if participant in blank:
+                reasons.append(f"no value in '{between_label}'")
+            if reasons:
+                records.append({"scale": str(scale), "participant": str(participant), "reason": "; ".join(reasons)})
+    return pd.DataFrame(records, columns=LEFT_OUT_COLUMNS)
 
 
 def _analyze_scale(
@@ -187,26 +256,50 @@ def _analyze_scale(
     padjust: str,
     ci: float,
     run_mixed: bool,
+    ss_type: int,
     notes: list[str],
 ) -> tuple[dict[str, Any], pd.DataFrame | None, pd.DataFrame, dict[str, Any] | None]:
-    """rm ANOVA, mixed ANOVA, pairwise tests and Friedman for one scale's scores."""
+    """rm ANOVA, mixed ANOVA, pairwise tests and Friedman for one scale's scores (the tests' sample)."""
     keys: dict[str, Any] = {"dv": "score", "within": "condition", "subject": "participant",
                             "conditions": conditions}
-    n_complete = len(wide_scores(scores, **keys))
-    if n_complete < 2:
-        notes.append(f"{scale}: fewer than two participants have a score in every condition; no tests.")
-        return _empty_rm_row(scale, n_complete, len(conditions)), None, pd.DataFrame(), None
     rm_row = {"scale": scale, **rm_anova(scores, **keys)}
+    n_complete = int(rm_row["n"])
+    if n_complete < MIN_SUBJECTS:
+        notes.append(
+            f"{scale}: only {n_complete} participant{'s' if n_complete != 1 else ''} with a score in every "
+            f"condition, fewer than the {MIN_SUBJECTS} this report asks for: too few to test. Below "
+            f"{MIN_SUBJECTS} the Wilcoxon test cannot reach p < .05 and the t-tests' and ANOVAs' normality "
+            "cannot be judged; read these tests as descriptions, not evidence."
+        )
     mixed = None
     if run_mixed:
-        with_order = scores[scores["order"].notna()]
         try:
-            mixed = mixed_anova(with_order, between="order", **keys).assign(scale=scale)
+            mixed = mixed_anova(scores, between="order", ss_type=ss_type, **keys).assign(scale=scale)
         except ValueError as error:
             notes.append(f"{scale}: no mixed ANOVA ({error}).")
     pairwise = pairwise_comparisons(scores, padjust=padjust, ci=ci, **keys).assign(scale=scale)
     friedman = {"scale": scale, **friedman_test(scores, **keys)} if len(conditions) >= 3 else None
     return rm_row, mixed, pairwise, friedman
+
+
+def _not_estimable_notes(rm_table: pd.DataFrame, mixed: pd.DataFrame | None, pairwise: pd.DataFrame) -> list[str]:
+    """One line per kind of test that could not be estimated, and where sphericity was skipped."""
+    notes = []
+    for row in rm_table.itertuples():
+        if isinstance(row.reason, str):
+            notes.append(f"{row.scale}: repeated-measures ANOVA not estimable ({row.reason}).")
+        elif isinstance(row.sphericity_reason, str):
+            notes.append(f"{row.scale}: sphericity not fully tested ({row.sphericity_reason}); "
+                         "the Greenhouse-Geisser corrected p is reported.")
+    if mixed is not None:
+        for row in mixed.itertuples():
+            if isinstance(row.reason, str):
+                notes.append(f"{row.scale}: mixed ANOVA {row.source} not estimable ({row.reason}).")
+    for row in pairwise.itertuples():
+        if isinstance(row.reason, str):
+            notes.append(f"{row.scale}: t-test {row.a} − {row.b} not estimable ({row.reason}); "
+                         "left out of the correction family.")
+    return notes
 
 
 def analyze_study(
@@ -222,6 +315,7 @@ def analyze_study(
     value_range: tuple[float, float] | None = None,
     threshold: float = RELIABILITY_THRESHOLD,
     ci: float = 0.95,
+    ss_type: int = 3,
 ) -> StudyAnalysis:
     """Reliability, descriptives, ANOVAs and pairwise comparisons of every scale of a tidy table.
 
@@ -230,11 +324,17 @@ def analyze_study(
       tests compare a minus b for a before b.
     - ``mixed``: run the mixed ANOVA with ``order`` as the between factor (default: when the data
       have two or more orders). ``within_label``/``between_label`` name the factors in the JSON.
+      ``ss_type`` 3 (default; SPSS, JASP, afex) or 2 for its within effect with unbalanced groups.
+    - With a mixed ANOVA, participants without an ``order`` are left out of every test of every
+      scale (rm and mixed ANOVA, pairwise, Friedman), so all tests share one sample, and are
+      listed in ``missing_between``; descriptives and reliability keep them.
     - ``padjust`` corrects the pairwise p values within each scale and across the family of
-      scales; Bonferroni and Holm are always reported too.
+      scales (estimable tests only); Bonferroni and Holm are always reported too.
     """
     if padjust not in PADJUST_METHODS:
         raise ValueError(f"padjust must be one of {list(PADJUST_METHODS)}; got {padjust!r}")
+    if ss_type not in SS_TYPES:
+        raise ValueError(f"ss_type must be 2 or 3; got {ss_type!r}")
     clean = validate_tidy(tidy)
     n_excluded = int(clean.loc[clean["excluded"], "participant"].nunique())
     included = clean[~clean["excluded"]]
@@ -250,45 +350,56 @@ def analyze_study(
         raise ValueError(f"needs at least two conditions; the data have {condition_list}")
     scale_list = [str(scale) for scale in pd.unique(included["scale"])]
     items = {s: [str(i) for i in pd.unique(included.loc[included["scale"] == s, "item"])] for s in scale_list}
-    orders = included.drop_duplicates("participant")["order"].dropna().value_counts(sort=False)
+    people = included.drop_duplicates("participant")
+    orders = people["order"].dropna().value_counts(sort=False)
     run_mixed = len(orders) >= 2 if mixed is None else mixed
     if run_mixed and len(orders) < 2:
         raise ValueError(f"the mixed ANOVA needs two or more groups in '{between_label}'; got {len(orders)}")
+    missing_between = [str(p) for p in people.loc[people["order"].isna(), "participant"]] if run_mixed else []
 
     notes: list[str] = []
+    if missing_between:
+        notes.append(
+            f"{len(missing_between)} participant{'s' if len(missing_between) != 1 else ''} without a value in "
+            f"'{between_label}' ({', '.join(missing_between)}) {'are' if len(missing_between) != 1 else 'is'} left "
+            "out of every test (repeated-measures and mixed ANOVA, pairwise and Friedman tests), so that all "
+            "tests share one sample; the descriptives and reliability include them."
+        )
     scores = _score_table(included, min_fraction)
+    tested = scores[~scores["participant"].isin(missing_between)]
     reliability, item_stats = reliability_tables(included, conditions=condition_list, threshold=threshold, ci=ci)
     descriptives = describe_scores(scores, dv="score", by=["scale", "condition"])
     descriptives = _in_design_order(descriptives, scale_list, condition_list)
 
     rm_rows, mixed_frames, pairwise_frames, friedman_rows = [], [], {}, []
-    for scale, scale_scores_frame in scores.groupby("scale", sort=False):
+    for scale, scale_scores_frame in tested.groupby("scale", sort=False):
         rm_row, mixed_frame, pairwise_frame, friedman_row = _analyze_scale(
             str(scale), scale_scores_frame, conditions=condition_list, padjust=padjust, ci=ci,
-            run_mixed=run_mixed, notes=notes,
+            run_mixed=run_mixed, ss_type=ss_type, notes=notes,
         )
         rm_rows.append(rm_row)
         if mixed_frame is not None:
             mixed_frames.append(mixed_frame)
-        if not pairwise_frame.empty:
-            pairwise_frames[str(scale)] = pairwise_frame
+        pairwise_frames[str(scale)] = pairwise_frame
         if friedman_row is not None:
             friedman_rows.append(friedman_row)
 
-    pairwise = (
-        pd.concat(pairwise_frames.values(), ignore_index=True)
-        if pairwise_frames
-        else pd.DataFrame(columns=PAIRWISE_COLUMNS + ["scale"])
-    )
-    pairwise = pairwise[["scale", *PAIRWISE_COLUMNS]]
+    pairwise = pd.concat(pairwise_frames.values(), ignore_index=True)[["scale", *PAIRWISE_COLUMNS]]
     mixed_table = None
     if run_mixed:
-        mixed_columns = ["scale", "effect", "source", "SS", "df1", "df2", "MS", "F", "p", "np2", "ges"]
         mixed_table = (
-            pd.concat(mixed_frames, ignore_index=True)[mixed_columns]
+            pd.concat(mixed_frames, ignore_index=True)[MIXED_TABLE_COLUMNS]
             if mixed_frames
-            else pd.DataFrame(columns=mixed_columns)
+            else pd.DataFrame(columns=MIXED_TABLE_COLUMNS)
         )
+    rm_table = pd.DataFrame(rm_rows).reindex(columns=RM_ANOVA_COLUMNS)
+    notes.extend(_not_estimable_notes(rm_table, mixed_table, pairwise))
+    groups: dict[str, dict[str, int]] = {}
+    if run_mixed:
+        keys = {"dv": "score", "within": "condition", "subject": "participant", "conditions": condition_list}
+        for scale, frame in tested.groupby("scale", sort=False):
+            complete = complete_subjects(frame, **keys).drop_duplicates("participant")
+            groups[str(scale)] = {str(g): int(c) for g, c in complete["order"].value_counts(sort=False).items()}
     low, high = value_range or (float(np.nanmin(included["value"])), float(np.nanmax(included["value"])))
     return StudyAnalysis(
         conditions=condition_list,
@@ -306,13 +417,18 @@ def analyze_study(
         reliability=reliability,
         item_statistics=item_stats,
         descriptives=descriptives,
-        rm_anova=pd.DataFrame(rm_rows).reindex(columns=RM_ANOVA_COLUMNS),
+        rm_anova=rm_table,
         mixed_anova=mixed_table,
         pairwise=pairwise,
         friedman=pd.DataFrame(friedman_rows) if friedman_rows else None,
         family=family_comparisons(pairwise_frames, padjust=padjust),
         orders={str(order): int(count) for order, count in orders.items()},
         notes=notes,
+        ss_type=ss_type,
+        missing_between=missing_between,
+        left_out=_left_out_of_tests(scores, included, conditions=condition_list, missing_between=missing_between,
+                                    between_label=between_label, min_fraction=min_fraction),
+        groups=groups,
     )
 
 
@@ -322,4 +438,4 @@ def _in_design_order(table: pd.DataFrame, scales: list[str], conditions: list[st
     return table.assign(_rank=keys).sort_values("_rank", kind="stable").drop(columns="_rank").reset_index(drop=True)
 
 
-__all__ = ["POOLED", "StudyAnalysis", "analyze_study"]
+__all__ = ["MIN_SUBJECTS", "POOLED", "StudyAnalysis", "analyze_study"]

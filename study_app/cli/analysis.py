@@ -1,7 +1,7 @@
 """`study-app analyze`: the analysis of a long CSV collected outside the app, as JSON.
 
 ``study-app analyze DATA.csv --subject COL --within COL [--between COL] --scale COL --item COL
---value COL [--padjust bonf|holm|none] --json OUT [--html OUT]``. Bad input prints one line to
+--value COL [--padjust bonf|holm|none] [--ss-type 2|3] --json OUT [--html OUT]``. Bad input prints one line to
 stderr and exits with status 2. The analysis itself is `study_app.analysis`' pure functions
 (`tidy_from_csv`, `check_complete_design`, `analyze_study`, `render_html_report`), imported when the
 command runs, so registering it costs the rest of the CLI nothing.
@@ -46,7 +46,7 @@ def _analyze(args: argparse.Namespace) -> int:
         raise ValueError(f"{error} (column '{args.within}')") from None
     analysis = analyze_study(
         tidy, padjust=args.padjust, within_label=args.within, between_label=args.between or "order",
-        mixed=args.between is not None,
+        mixed=args.between is not None, ss_type=args.ss_type,
     )
     text = json.dumps(analysis.to_json_dict(), indent=2, allow_nan=False) + "\n"
     if args.json_out == "-":
@@ -78,6 +78,8 @@ def register(sub: Subparsers) -> None:
     parser.add_argument("--value", required=True, metavar="COL", help="column holding the numeric response")
     parser.add_argument("--padjust", choices=["bonf", "holm", "none"], default="bonf",
                         help="p-value correction for the pairwise tests (default: bonf)")
+    parser.add_argument("--ss-type", type=int, choices=[2, 3], default=3, dest="ss_type",
+                        help="sums of squares of the mixed ANOVA: 3 (default; SPSS, JASP, afex) or 2")
     parser.add_argument("--json", required=True, metavar="OUT", dest="json_out",
                         help="where to write the JSON ('-' for stdout)")
     parser.add_argument("--html", metavar="OUT", help="also write the standalone HTML report here")

@@ -278,6 +278,7 @@ def _compute_report(db: Session, *, study: Study) -> StudyReport:
         padjust=study.design.get("analysis", {}).get("padjust", "bonf"),
         conditions=[c.code for c in study.conditions],
         threshold=study.design.get("analysis", {}).get("alpha_threshold", 0.7),
+        ss_type=int(study.design.get("analysis", {}).get("ss_type", 3)),
         value_range=response_range(study),
     )
     return StudyReport(

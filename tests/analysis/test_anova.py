@@ -78,8 +78,9 @@ def test_rm_anova_drops_subjects_missing_a_condition(sleep_long: pd.DataFrame) -
     holed = sleep_long.copy()
     holed.loc[(holed["patient"] == "S1") & (holed["drug"] == "two"), "extra"] = np.nan
     assert rm_anova(holed, dv="extra", within="drug", subject="patient")["n"] == 9
-    with pytest.raises(ValueError, match="at least two subjects"):
-        rm_anova(sleep_long[sleep_long["patient"] == "S1"], dv="extra", within="drug", subject="patient")
+    alone = rm_anova(sleep_long[sleep_long["patient"] == "S1"], dv="extra", within="drug", subject="patient")
+    assert alone["n"] == 1 and np.isnan(alone["F"]) and np.isnan(alone["p"])
+    assert alone["reason"] == "fewer than two complete subjects"
 
 
 @pytest.fixture(scope="module")

@@ -96,7 +96,8 @@ def test_notes_reach_the_page() -> None:
     tidy.loc[(tidy["participant"] == "P2") & (tidy["scale"] == "comfort"), "value"] = float("nan")
     analysis = analyze_study(tidy, mixed=False)
     page = render_html_report(analysis, title="Tiny")
-    assert "comfort: fewer than two participants" in page
+    assert "comfort: only 1 participant with a score in every condition" in page
+    assert "not estimable (fewer than two complete subjects)" in page
     assert isinstance(analysis.scores, pd.DataFrame)
 
 

@@ -14,27 +14,36 @@ from study_app.analysis.simulate import simulate_study
 from study_app.analysis.study import analyze_study
 
 RELIABILITY_KEYS = {"alpha", "ci_low", "ci_high", "n", "k_items"}
-MIXED_KEYS = {"SS", "df1", "df2", "F", "p", "np2", "ges"}
-PAIRWISE_KEYS = {"a", "b", "t", "dof", "p_unc", "p_corr", "dz", "hedges_g"}
-FAMILY_KEYS = {"scale", "a", "b", "t", "dof", "p_unc", "p_corr"}
+RM_KEYS = {"F", "df1", "df2", "p", "np2", "ges", "n", "reason"}
+SPHERICITY_KEYS = {"eps_gg", "p_gg", "eps_hf", "p_hf", "mauchly_W", "mauchly_p", "sphericity_reason"}
+MIXED_KEYS = {"SS", "df1", "df2", "F", "p", "np2", "ges", "n", "ss_type", "reason"}
+PAIRWISE_KEYS = {"a", "b", "n", "mean_diff", "ci_low", "ci_high", "t", "dof", "p_unc", "p_corr", "dz", "hedges_g",
+                 "reason", "wilcoxon_W", "wilcoxon_p", "wilcoxon_reason"}
+FAMILY_KEYS = {"scale", "a", "b", "n", "t", "dof", "p_unc", "p_corr", "reason"}
 
 
 def test_json_has_exactly_the_contracts_shape_for_two_conditions(paper_tidy: pd.DataFrame) -> None:
     result = analyze_study(paper_tidy).to_json_dict()
-    assert set(result) == {"n_subjects", "scales", "family"}
-    assert result["n_subjects"] == 15
+    assert set(result) == {"n_subjects", "ss_type", "min_subjects", "scales", "family", "notes", "missing_between"}
+    assert result["n_subjects"] == 15 and result["ss_type"] == 3 and result["min_subjects"] == 6
+    assert result["missing_between"] == {"n": 0, "subjects": []}
     assert list(result["scales"]) == ["sociability", "naturalness", "security", "comfort"]
     for entry in result["scales"].values():
-        assert set(entry) == {"reliability", "descriptives", "rm_anova", "mixed_anova", "pairwise"}
+        assert set(entry) == {"n_complete", "left_out", "reliability", "descriptives", "rm_anova", "mixed_anova",
+                              "groups", "pairwise"}
+        assert entry["n_complete"] == 15 and entry["left_out"] == []
+        assert sum(entry["groups"].values()) == 15
         assert set(entry["reliability"]) == {"pooled", "gestures", "remote"}
         assert all(set(group) == RELIABILITY_KEYS for group in entry["reliability"].values())
         assert set(entry["descriptives"]) == {"gestures", "remote"}
         assert all(set(d) == {"mean", "sd", "n"} for d in entry["descriptives"].values())
-        assert set(entry["rm_anova"]) == {"F", "df1", "df2", "p", "np2", "ges"}  # no epsilon for 2 levels
+        assert set(entry["rm_anova"]) == RM_KEYS  # no epsilon for 2 levels
+        assert entry["rm_anova"]["n"] == 15 and entry["rm_anova"]["reason"] is None
         assert set(entry["mixed_anova"]) == {"order", "condition", "order:condition"}
         assert all(set(effect) == MIXED_KEYS for effect in entry["mixed_anova"].values())
+        assert all(effect["ss_type"] == 3 and effect["n"] == 15 for effect in entry["mixed_anova"].values())
         assert [set(p) for p in entry["pairwise"]] == [PAIRWISE_KEYS]
-    assert result["family"]["padjust"] == "bonf"
+    assert result["family"]["padjust"] == "bonf" and result["family"]["n_tests"] == 4
     assert [set(test) for test in result["family"]["tests"]] == [FAMILY_KEYS] * 4
     json.dumps(result, allow_nan=False)
 
@@ -42,8 +51,9 @@ def test_json_has_exactly_the_contracts_shape_for_two_conditions(paper_tidy: pd.
 def test_three_conditions_add_the_sphericity_correction(three_condition_tidy: pd.DataFrame) -> None:
     result = analyze_study(three_condition_tidy, mixed=False).to_json_dict()
     entry = result["scales"]["comfort"]
-    assert set(entry["rm_anova"]) == {"F", "df1", "df2", "p", "np2", "ges", "eps_gg", "p_gg"}
-    assert "mixed_anova" not in entry
+    assert set(entry["rm_anova"]) == RM_KEYS | SPHERICITY_KEYS
+    assert set(entry["friedman"]) == {"chi2", "dof", "p", "kendall_w", "n", "reason"}
+    assert "mixed_anova" not in entry and "missing_between" not in result
     assert [(p["a"], p["b"]) for p in entry["pairwise"]] == [
         ("gestures", "remote"), ("gestures", "voice"), ("remote", "voice")]
     assert len(result["family"]["tests"]) == 12
@@ -123,7 +133,11 @@ def test_too_little_data_gives_notes_not_crashes(paper_tidy: pd.DataFrame) -> No
     analysis = analyze_study(two, mixed=False)
     assert any("security" in note for note in analysis.notes)
     security = analysis.to_json_dict()["scales"]["security"]
-    assert security["rm_anova"]["F"] is None and security["pairwise"] == []
+    assert security["rm_anova"]["F"] is None and security["rm_anova"]["n"] == 1
+    assert security["rm_anova"]["reason"] == "fewer than two complete subjects"
+    assert [(p["t"], p["p_unc"], p["reason"]) for p in security["pairwise"]] == [
+        (None, None, "fewer than two complete subjects")]
+    assert security["left_out"] == [{"participant": "P02", "reason": "no answers in remote"}]
 
 
 def test_mixed_needs_orders(paper_tidy: pd.DataFrame) -> None:

@@ -29,4 +29,5 @@ instruments:
 analysis:
   padjust: bonf
   alpha_threshold: 0.7
+  ss_type: 3  # mixed ANOVA sums of squares: 3 (SPSS, JASP, afex) or 2
   between: order
