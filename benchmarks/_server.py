@@ -55,7 +55,7 @@ def prepare_paper_study(data_dir: Path, users: Mapping[str, str], password: str,
 @contextmanager
 def served(
     data_dir: Path, log: Path, *, env: Mapping[str, str] | None = None, python_args: Sequence[str] = (),
-    database_url: str | None = None,
+    database_url: str | None = None, start_timeout_s: float = 30,
 ) -> Iterator[tuple[str, int]]:
     """`study-app serve` on a free port over `data_dir`; yields (base URL, server pid).
 
@@ -77,7 +77,7 @@ def served(
         )
         base = f"http://127.0.0.1:{port}"
         try:
-            deadline = time.monotonic() + 30
+            deadline = time.monotonic() + start_timeout_s
             while True:
                 try:
                     httpx.get(f"{base}/login", timeout=1)

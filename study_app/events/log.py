@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import bindparam, column, func, insert, select, table
+from sqlalchemy import Connection, bindparam, column, false, func, insert, select, table, update
 from sqlalchemy.orm import Session
 
 from study_app.clock import monotonic_ns, utcnow
@@ -57,10 +57,38 @@ def event_hash(
 # more than running them (SQLAlchemy then finds their compiled form in its cache).
 # The study table by name (lightweight): the event log sits under the studies domain.
 _STUDY = table("study", column("id"))
-_LOCK_STUDY = select(_STUDY.c.id).where(_STUDY.c.id == bindparam("study_id")).with_for_update()
+# PostgreSQL: FOR NO KEY UPDATE, not FOR UPDATE: it still excludes a second appender, but does not
+# wait for (or deadlock with) the FOR KEY SHARE lock that inserting any row referencing the study
+# takes, e.g. a registration's participant row inserted before its event in the same transaction.
+_LOCK_STUDY = (select(_STUDY.c.id).where(_STUDY.c.id == bindparam("study_id"))
+               .with_for_update(key_share=True))
+# SQLite: a write statement makes the connection the database's one writer (waiting for the lock up
+# to busy_timeout) and starts its transaction. It matches no row, so it writes nothing: no page of
+# the study row (which holds the whole design) is copied into the WAL for every event.
+_TAKE_SQLITE_WRITE_LOCK = update(_STUDY).where(false()).values(id=_STUDY.c.id)
 _LAST_EVENT = (select(Event.seq, Event.hash).where(Event.study_id == bindparam("study_id"))
                .order_by(Event.seq.desc()).limit(1))
 _INSERT_EVENT = insert(Event)  # run on the Connection: a plain Core insert
+
+
+def lock_study_for_append(db: Session, *, study_id: int) -> None:
+    """Make the caller's transaction the only one that may append to (or allocate in) the study
+    until it commits or rolls back; other writers wait for it.
+
+    Why this is needed on SQLite: Python's sqlite3 starts a transaction only at the first INSERT or
+    UPDATE, so a SELECT before that runs outside any transaction and without the write lock; two
+    writers could both read the same "last event" and then both insert its successor. SQLite ignores
+    FOR UPDATE, so the lock is taken with a write statement instead. On PostgreSQL the study row
+    is locked; after the lock, each later statement sees everything committed before it.
+    """
+    _lock(db.connection(), study_id)
+
+
+def _lock(connection: Connection, study_id: int) -> None:
+    if connection.dialect.name == "sqlite":
+        connection.execute(_TAKE_SQLITE_WRITE_LOCK)
+    else:
+        connection.execute(_LOCK_STUDY, {"study_id": study_id})
 
 
 def append_event(
@@ -79,14 +107,12 @@ def append_event(
     """Add the next event of the study to the caller's transaction; returns it (not attached to
     the session: the row is inserted directly, an event is never changed after it is written).
 
-    Two writers sharing one database cannot hand out the same sequence number: on PostgreSQL the
-    study row is locked (FOR UPDATE) before the last event is read; SQLite has one writer at a time,
-    and a writer whose read is stale by then fails (busy) instead of writing. The unique
-    (study_id, seq) constraint backs both.
+    Two writers sharing one database cannot hand out the same sequence number: the caller's
+    transaction takes the study's write lock (`lock_study_for_append`) before the last event is
+    read, so the read cannot be stale. The unique (study_id, seq) constraint backs this up.
     """
     connection = db.connection()
-    if connection.dialect.name != "sqlite":  # SQLite has no row locks (it would ignore FOR UPDATE)
-        connection.execute(_LOCK_STUDY, {"study_id": study_id})
+    _lock(connection, study_id)
     last = connection.execute(_LAST_EVENT, {"study_id": study_id}).first()
     seq = (last.seq + 1) if last else 1
     prev_hash = last.hash if last else GENESIS_HASH

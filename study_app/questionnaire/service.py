@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from typing import Any
 
-from sqlalchemy import CursorResult, select, update
+from sqlalchemy import CursorResult, bindparam, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -308,16 +308,32 @@ def _answer_time(response: Response, answered_at_ms: int | None) -> datetime:
     return min(max(given, response.opened_at), now)
 
 
+# Built once: the tablets' answers are the busiest write path (building a statement costs more than
+# SQLAlchemy's cached compiled form of it).
+_ANSWER_OF_ITEM = select(Answer).where(Answer.response_id == bindparam("response_id"),
+                                       Answer.item_key == bindparam("item_key"))
+
+
 def _apply_answer(
-    db: Session, response: Response, instrument: Instrument, item_key: str, given: AnswerIn
+    db: Session, response: Response, instrument: Instrument, item_key: str, given: AnswerIn, *, flush: bool = True
 ) -> Answer:
     """Store one answer. `rev` makes resending harmless: a revision already stored changes nothing.
 
     change_count is the number of times the value was changed after the first answer (rev - 1).
+    flush=False leaves the row to the caller's flush (one flush, and one INSERT of many rows, for a
+    batch of answers); an answer added earlier in the same unflushed transaction is found in the
+    session.
     """
     value = validate_answer(instrument, item_key, given.value)
     at = _answer_time(response, given.answered_at_ms)
-    answer = db.scalar(select(Answer).where(Answer.response_id == response.id, Answer.item_key == item_key))
+    if flush:
+        answer = db.scalar(_ANSWER_OF_ITEM, {"response_id": response.id, "item_key": item_key})
+    else:
+        answer = next((a for a in db.new if isinstance(a, Answer) and a.response_id == response.id
+                       and a.item_key == item_key), None)
+        if answer is None:
+            with db.no_autoflush:
+                answer = db.scalar(_ANSWER_OF_ITEM, {"response_id": response.id, "item_key": item_key})
     if answer is None:
         answer = Answer(
             response_id=response.id,
@@ -332,8 +348,22 @@ def _apply_answer(
         answer.value = {"v": value}
         answer.answered_at = max(at, answer.answered_at)
         answer.change_count = given.rev - 1
-    db.flush()
+    if flush:
+        db.flush()
     return answer
+
+
+def store_answer(
+    db: Session, *, device: DevicePairing, response_id: int, item_key: str, given: AnswerIn
+) -> Answer:
+    """record_answer without the commit, for a caller that commits many answers at once (the
+    tablet's answers go through one batching writer: study_app.events.batch_writer). Checks
+    everything before it writes, so a refusal leaves the transaction as it was."""
+    with db.no_autoflush:  # the batch's earlier answers are flushed together, at its commit
+        response = tablet_response(db, device=device, response_id=response_id, lock=True)
+    if response.status != "open":
+        raise ResponseClosed("This questionnaire was submitted already; its answers cannot change.")
+    return _apply_answer(db, response, get_instrument(response.instrument_id), item_key, given, flush=False)
 
 
 def record_answer(
@@ -465,6 +495,7 @@ __all__ = [
     "open_questionnaires",
     "record_answer",
     "responses_of",
+    "store_answer",
     "submit_response",
     "tablet_of",
     "tablet_response",
