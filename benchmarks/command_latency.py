@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 
 from _server import prepare_paper_study, served  # benchmarks/_server.py: the script folder is on sys.path
-from support import http_login  # tests/support.py (on sys.path through _server)
+from support import http_login, socket_protocols  # tests/support.py (on sys.path through _server)
 from websockets.asyncio.client import ClientConnection, connect
 
 PASSWORD = "benchmark password 1"
@@ -70,8 +70,8 @@ async def run(base: str, block_id: int, commands: int, clients: int, server_pid:
     sessions = [http_login(base, "wizard", PASSWORD)] + [http_login(base, "observer", PASSWORD)] * (clients - 1)
     connected = []
     for cookie, csrf in sessions:
-        ws = await connect(f"{ws_base}/ws/blocks/{block_id}?csrf={csrf}", additional_headers={"Cookie": cookie},
-                           max_size=2**22, compression=compression)
+        ws = await connect(f"{ws_base}/ws/blocks/{block_id}", additional_headers={"Cookie": cookie},
+                           subprotocols=socket_protocols(csrf), max_size=2**22, compression=compression)
         hello = json.loads(await ws.recv())
         assert hello["type"] == "hello", hello
         connected.append(Client(ws))

@@ -19,7 +19,7 @@ from typing import Any, Literal
 from urllib.parse import urlsplit
 
 from freezing_proxy import FreezingProxy
-from support import HEARTBEAT
+from support import HEARTBEAT, socket_protocols
 from websockets.asyncio.client import ClientConnection, connect
 
 Failure = Literal["freeze", "close", "reset"]
@@ -81,20 +81,21 @@ async def drill(
     port = urlsplit(base).port
     assert port is not None
     ws_base = base.replace("http://", "ws://")
-    observer = await connect(f"{ws_base}/ws/blocks/{block_id}?csrf={csrf}&observe=1",
-                             additional_headers={"Cookie": cookie}, close_timeout=0.2)
+    observer = await connect(f"{ws_base}/ws/blocks/{block_id}?observe=1", additional_headers={"Cookie": cookie},
+                             subprotocols=socket_protocols(csrf), close_timeout=0.2)
     try:
         await _next(observer, lambda m: m["type"] == "hello", timeout_s)
         async with FreezingProxy(port) as proxy:
             proxied = ws_base.replace(f":{port}", f":{proxy.port}")
             if controller == "remote":
                 assert remote_cookie is not None, "a remote controller needs its pairing cookie"
-                url, headers = f"{proxied}/ws/remote", {"Cookie": remote_cookie}
+                url, headers, protocols = f"{proxied}/ws/remote", {"Cookie": remote_cookie}, None
                 message = {"type": "command", "name": command, "hold": True}
             else:
-                url, headers = f"{proxied}/ws/blocks/{block_id}?csrf={csrf}", {"Cookie": cookie}
+                url, headers = f"{proxied}/ws/blocks/{block_id}", {"Cookie": cookie}
+                protocols = socket_protocols(csrf)
                 message = {"type": "command", "name": command, "params": {"distance_m": 2.0}}
-            ws = await connect(url, additional_headers=headers, close_timeout=0.2)
+            ws = await connect(url, additional_headers=headers, subprotocols=protocols, close_timeout=0.2)
             hello = await _next(ws, lambda m: m["type"] == "hello", timeout_s)
             beat = asyncio.create_task(_heartbeats(ws, hello["heartbeat_ms"] / 1000))
             try:

@@ -3,15 +3,17 @@
 from __future__ import annotations
 
 import secrets
-from collections.abc import Callable
-from typing import Annotated
+from collections.abc import Callable, Mapping
+from typing import Annotated, Any
 
 from fastapi import Depends, HTTPException, Request, WebSocket, WebSocketException
 from sqlalchemy.orm import Session
 
 from study_app.auth.exceptions import LoginRequired
 from study_app.auth.models import Experimenter
-from study_app.auth.service import get_experimenter
+from study_app.auth.sessions import Lifetimes, session_user
+from study_app.auth.sockets import console_sockets_of
+from study_app.config import Settings
 from study_app.db import DbSession
 
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
@@ -49,13 +51,33 @@ async def verify_csrf(request: Request) -> None:
         )
 
 
+# The session cookie's key holding the login session's token (auth.sessions).
+SESSION_TOKEN_KEY = "sid"
+
+
+def session_has_login(session: Mapping[str, Any]) -> bool:
+    """Whether a decoded session cookie even claims a login: the cheap check the request gate
+    (study_app.http_limits) makes before a body is read. The real check, which the database answers
+    (revoked, expired, disabled account), stays in current_experimenter."""
+    token = session.get(SESSION_TOKEN_KEY)
+    return isinstance(token, str) and bool(token)
+
+
+def lifetimes(settings: Settings) -> Lifetimes:
+    return Lifetimes(max_age_s=settings.session_max_age_s, idle_s=settings.session_idle_s)
+
+
 def current_experimenter(request: Request, db: DbSession) -> Experimenter:
-    user_id = request.session.get("uid")
-    user = get_experimenter(db, experimenter_id=user_id) if isinstance(user_id, int) else None
-    if user is None:
-        request.session.pop("uid", None)
+    """The account of a live login session (auth.sessions), else LoginRequired (pages redirect to
+    /login, APIs answer 401)."""
+    found = session_user(db, token=request.session.get(SESSION_TOKEN_KEY),
+                         lifetimes=lifetimes(request.app.state.settings))
+    if found is None:
+        request.session.pop(SESSION_TOKEN_KEY, None)
         raise LoginRequired()
+    user, login = found
     request.state.user = user
+    request.state.login_session_id = login.id
     return user
 
 
@@ -90,27 +112,62 @@ def same_origin(websocket: WebSocket) -> bool:
     return origin.split("://", 1)[-1] == websocket.headers.get("host", "")
 
 
-def websocket_user(websocket: WebSocket, db: Session, *, csrf: str | None) -> Experimenter | None:
+# A console page offers two WebSocket subprotocols: SOCKET_PROTOCOL and "csrf.<token>". The token
+# rides in the Sec-WebSocket-Protocol header, not the URL, so it never reaches access logs; the
+# server must then answer with SOCKET_PROTOCOL (a browser drops a socket whose server picks none of
+# the offered protocols), which `accept_console_socket` does.
+SOCKET_PROTOCOL = "study-app"
+CSRF_PROTOCOL_PREFIX = "csrf."
+
+
+def offered_csrf(websocket: WebSocket) -> str | None:
+    """The CSRF token a console page offered as a subprotocol, or None (also when it did not offer
+    SOCKET_PROTOCOL, which the server must answer with)."""
+    offered = websocket.scope.get("subprotocols") or []
+    if SOCKET_PROTOCOL not in offered:
+        return None
+    for protocol in offered:
+        if protocol.startswith(CSRF_PROTOCOL_PREFIX):
+            return protocol[len(CSRF_PROTOCOL_PREFIX):]
+    return None
+
+
+# The scope key where websocket_user leaves the account it found, for accept_console_socket.
+_SOCKET_USER_KEY = "study_app.experimenter_id"
+
+
+async def accept_console_socket(websocket: WebSocket) -> None:
+    """Accepts a console socket that websocket_user let in: answers SOCKET_PROTOCOL, and registers it
+    under its account so that disabling the account closes it (auth.sockets)."""
+    await websocket.accept(subprotocol=SOCKET_PROTOCOL)
+    experimenter_id = websocket.scope.get(_SOCKET_USER_KEY)
+    if isinstance(experimenter_id, int):
+        console_sockets_of(websocket.app).add(experimenter_id, websocket)
+
+
+def websocket_user(websocket: WebSocket, db: Session) -> Experimenter | None:
     """The logged-in console user opening this socket, or None: not same-origin, no login session,
-    or (unless `csrf` is None, for sockets that only receive nudges) not the session's CSRF token."""
+    or the page did not offer the session's CSRF token as a subprotocol."""
     if not same_origin(websocket):
         return None
     session = websocket.session if "session" in websocket.scope else {}
-    uid = session.get("uid")
-    user = get_experimenter(db, experimenter_id=uid) if isinstance(uid, int) else None
-    if user is None or csrf is None:
-        return user
-    expected = session.get("csrf")
-    if not expected or not secrets.compare_digest(str(expected), csrf):
+    found = session_user(db, token=session.get(SESSION_TOKEN_KEY), lifetimes=lifetimes(websocket.app.state.settings))
+    if found is None:
         return None
+    user = found[0]
+    expected = session.get("csrf")
+    sent = offered_csrf(websocket)
+    if not expected or not sent or not secrets.compare_digest(str(expected), sent):
+        return None
+    websocket.scope[_SOCKET_USER_KEY] = user.id
     return user
 
 
-def current_websocket_user(websocket: WebSocket, csrf: str = "") -> Experimenter:
-    """A console socket's user (its page passes the CSRF token as `?csrf=`); closes it with 4403
-    before it is accepted otherwise. Sync: FastAPI runs it on a worker thread."""
+def current_websocket_user(websocket: WebSocket) -> Experimenter:
+    """A console socket's user; closes it with 4403 before it is accepted otherwise. Sync: FastAPI
+    runs it on a worker thread."""
     with websocket.app.state.session_factory() as db:
-        user = websocket_user(websocket, db, csrf=csrf)
+        user = websocket_user(websocket, db)
     if user is None:
         raise WebSocketException(code=4403, reason="log in to the console first")
     return user

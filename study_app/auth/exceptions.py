@@ -14,3 +14,8 @@ class TooManyAttempts(AuthError):
     def __init__(self, retry_after_s: int) -> None:
         super().__init__(f"Too many failed logins. Try again in {retry_after_s} seconds.")
         self.retry_after_s = retry_after_s
+
+
+class AccountError(AuthError, ValueError):
+    """A refused account change (bad password, unknown account, the last admin...): the message is
+    a sentence to show as is."""

@@ -1,7 +1,7 @@
 // The console's camera panel: camera choice, and the live view (video + skeleton) from /ws/live/blocks/N.
 // The suggestions themselves arrive through the wizard console's own socket (wizard.js).
 import { drawFrame, jpegImage } from "/static/live-skeleton.js";
-import { openSocket } from "/static/socket.js";
+import { consoleProtocols, openSocket } from "/static/socket.js";
 
 const panel = document.getElementById("live-panel");
 const $ = (id) => document.getElementById(id);
@@ -56,7 +56,8 @@ async function post(path, body) {
 
 function connect() {
   // Logged out (4403): stop; anything else reconnects with the shared backoff.
-  openSocket(`/ws/live/blocks/${blockId}?${new URLSearchParams({ csrf })}`, {
+  openSocket(`/ws/live/blocks/${blockId}`, {
+    protocols: consoleProtocols(),
     stopCodes: [4403],
     onConnecting(socket) { live.socket = socket; },
     onMessage,

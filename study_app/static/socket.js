@@ -4,6 +4,7 @@
 // `stopCodes` (by default 4403 "not allowed" and 4404 "no such thing") ends it for good.
 //
 //   const link = openSocket("/ws/remote", {
+//     protocols: consoleProtocols(),  // console sockets only: the login's CSRF token (see below)
 //     onConnecting(socket) {},        // a new WebSocket was made (before it opens)
 //     onOpen(socket) {},
 //     onMessage(event, socket) {},
@@ -13,12 +14,21 @@
 //   link.reconnect(): open now if not open or opening; link.close(): stop for good.
 
 export const FIRST_RETRY_MS = 500;
+export const SOCKET_PROTOCOL = "study-app";
+
+// What a console page offers as WebSocket subprotocols: the app's protocol and the session's CSRF
+// token as "csrf.<token>". The token travels in the Sec-WebSocket-Protocol header rather than the
+// URL, so it never lands in access logs or the browser history; the server answers "study-app".
+export function consoleProtocols() {
+  const token = document.querySelector('meta[name="csrf-token"]').content;
+  return [SOCKET_PROTOCOL, `csrf.${token}`];
+}
 export const LAST_RETRY_MS = 8000;
 
 // `path` is a path on this server ("/ws/remote?x=1") or a function returning one (called at each
 // connection).
 export function openSocket(path, hooks = {}) {
-  const { onConnecting, onOpen, onMessage, onClose, binaryType, stopCodes = [4403, 4404] } = hooks;
+  const { onConnecting, onOpen, onMessage, onClose, binaryType, protocols, stopCodes = [4403, 4404] } = hooks;
   const link = { socket: null, retryMs: FIRST_RETRY_MS, stopped: false, timer: null };
 
   function connect() {
@@ -26,7 +36,8 @@ export function openSocket(path, hooks = {}) {
     if (link.stopped) return;
     const scheme = location.protocol === "https:" ? "wss" : "ws";
     const target = typeof path === "function" ? path() : path;
-    const socket = new WebSocket(`${scheme}://${location.host}${target}`);
+    const url = `${scheme}://${location.host}${target}`;
+    const socket = protocols ? new WebSocket(url, protocols) : new WebSocket(url);
     if (binaryType) socket.binaryType = binaryType;
     link.socket = socket;
     if (onConnecting) onConnecting(socket);

@@ -2,7 +2,7 @@
 // participant's tablet answers, submits, connects or goes away, and the page reloads its tablet
 // status and responses table over HTTP (the login is checked there). The forms are left alone, so
 // a half-typed pairing code survives.
-import { openSocket } from "/static/socket.js";
+import { consoleProtocols, openSocket } from "/static/socket.js";
 
 const REPLACED = ["tablet-state", "responses"];
 let pending = null;
@@ -25,6 +25,7 @@ async function refresh() {
 
 // Logged out (4403): nothing to watch. Any other close: reconnect with the shared backoff.
 openSocket(`${location.pathname}/ws`, {
+  protocols: consoleProtocols(),
   stopCodes: [4403],
   onMessage() {
     // A burst of taps on the tablet becomes one reload.

@@ -1,11 +1,10 @@
 // The wizard console: one WebSocket per block (protocol in docs/wizard.md), no framework.
 // Observers get the same page with every control disabled; the server refuses their messages anyway.
 import { Heartbeat } from "/static/heartbeat.js";
-import { openSocket } from "/static/socket.js";
+import { consoleProtocols, openSocket } from "/static/socket.js";
 import { drawTopView, TrailRecorder } from "/static/wizard-topview.js";
 
 const config = JSON.parse(document.getElementById("wz-config").textContent);
-const csrf = document.querySelector('meta[name="csrf-token"]').content;
 const $ = (id) => document.getElementById(id);
 const isWizard = config.role === "wizard";
 
@@ -25,8 +24,9 @@ window.wizardConsole = state;
 // ---------------------------------------------------------------- socket
 
 function connect() {
-  const query = new URLSearchParams({ csrf, observe: config.observe ? "1" : "0" });
+  const query = new URLSearchParams({ observe: config.observe ? "1" : "0" });
   return openSocket(`${config.ws_path}?${query}`, {
+    protocols: consoleProtocols(),
     onConnecting(socket) { state.socket = socket; setLink("connecting"); },
     onMessage(e) {
       heartbeat.heard();

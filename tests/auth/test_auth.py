@@ -78,20 +78,20 @@ def test_analyst_can_read_but_not_change(client: TestClient, db: Session) -> Non
     assert response.status_code == 403 and "analyst" in response.text
 
 
-def test_login_is_throttled_after_repeated_failures(client: TestClient, db: Session) -> None:
+def test_login_is_slowed_after_repeated_failures(client: TestClient, db: Session) -> None:
     make_user(db)
     token = csrf_from(client.get("/login").text)
     statuses = [
         client.post(
             "/login", data={"username": "alice", "password": "nope nope nope", "csrf_token": token}
         ).status_code
-        for _ in range(5)
+        for _ in range(3)
     ]
-    assert statuses == [401] * 5
-    # Even the right password is refused while throttled.
+    assert statuses == [401] * 3
+    # The next attempt from this client for this account must wait: refused without checking the password.
     response = client.post("/login", data={"username": "alice", "password": PASSWORD, "csrf_token": token})
     assert response.status_code == 429
-    assert int(response.headers["retry-after"]) > 0
+    assert int(response.headers["retry-after"]) == 1
     assert re.search(r"Try again in \d+ seconds", response.text)
 
 

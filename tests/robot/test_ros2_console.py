@@ -23,7 +23,7 @@ from geometry_msgs.msg import Twist  # noqa: E402
 from robot.stream_checks import assert_streamed_at  # noqa: E402
 from robot.test_ros2_robot import DOMAIN_ID, Ros2Peer, odometry  # noqa: E402
 from sqlalchemy.orm import Session  # noqa: E402
-from support import heartbeats, login, make_user  # noqa: E402
+from support import heartbeats, join_study, login, make_user, socket_protocols  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
 from study_app.config import Settings  # noqa: E402
@@ -87,6 +87,7 @@ def test_the_console_drives_a_ros2_robot(
 
     make_user(db, "alice", "experimenter")
     study = studies.create_study(db, design=studies.load_preset("paper"), actor="alice")
+    join_study(db, study, "alice")
     participant = studies.register_participant(db, study=study, actor="alice", code="P07")
     block = participant.blocks[0].id
 
@@ -96,7 +97,7 @@ def test_the_console_drives_a_ros2_robot(
         assert robot.kind == "ros2"
         wait_until(lambda: robot.connected and robot_side.node.count_publishers("/cmd_vel") > 0, what="match")
         token = login(client, "alice")
-        with client.websocket_connect(f"/ws/blocks/{block}?csrf={token}") as ws, heartbeats(ws):
+        with client.websocket_connect(f"/ws/blocks/{block}", subprotocols=socket_protocols(token)) as ws, heartbeats(ws):
             receive(ws, lambda m: m["type"] == "hello")
             ws.send_text(json.dumps({"type": "block", "action": "start"}))
             receive(ws, lambda m: m["type"] == "snapshot")

@@ -12,7 +12,7 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import text
 from sqlalchemy.orm import Session
-from support import login
+from support import login, socket_protocols
 
 from study_app.config import Settings
 from study_app.events.log import verify_chain
@@ -45,7 +45,7 @@ def test_restart_mid_block_loses_nothing(settings: Settings, db: Session) -> Non
     slug, code, blocks = _participant(db)
     with TestClient(create_app(settings)) as first:
         token = login(first, "alice")
-        with first.websocket_connect(f"/ws/blocks/{blocks[0]}?csrf={token}") as ws:
+        with first.websocket_connect(f"/ws/blocks/{blocks[0]}", subprotocols=socket_protocols(token)) as ws:
             run_two_trials(ws)
             ws.send_text(json.dumps({"type": "trial", "action": "start"}))
             receive(ws, is_event("trial.started", position=3))
@@ -57,7 +57,7 @@ def test_restart_mid_block_loses_nothing(settings: Settings, db: Session) -> Non
         assert snapshot["block"]["status"] == "running"
         assert [t["status"] for t in snapshot["trials"]][:3] == ["completed", "completed", "running"]
         assert snapshot["current_position"] == 3 and snapshot["trials"][2]["started_at"]
-        with second.websocket_connect(f"/ws/blocks/{blocks[0]}?csrf={token}") as ws:
+        with second.websocket_connect(f"/ws/blocks/{blocks[0]}", subprotocols=socket_protocols(token)) as ws:
             hello = receive(ws, is_type("hello"))
             assert hello["snapshot"]["current_position"] == 3
             ws.send_text(json.dumps({"type": "trial", "action": "complete"}))
@@ -75,7 +75,7 @@ def test_export_events_writes_block_timelines(settings: Settings, db: Session, c
 
     slug, code, blocks = _participant(db)
     token = login(client, "alice")
-    with client.websocket_connect(f"/ws/blocks/{blocks[0]}?csrf={token}") as ws:
+    with client.websocket_connect(f"/ws/blocks/{blocks[0]}", subprotocols=socket_protocols(token)) as ws:
         run_two_trials(ws)
     out = tmp_path / "exports"
     args = cli.build_parser().parse_args(["export-events", slug, "--participant", code, "--out", str(out)])

@@ -13,7 +13,7 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import select
 from sqlalchemy.orm import Session
-from support import login, make_user
+from support import join_study, login, make_user, socket_protocols
 
 from study_app.config import Settings
 from study_app.events.models import Event
@@ -31,6 +31,8 @@ def _participant(db: Session) -> tuple[str, str, list[int]]:
     make_user(db, "alice", "experimenter")
     make_user(db, "olga", "analyst")
     study = studies.create_study(db, design=studies.load_preset("paper"), actor="alice")
+    join_study(db, study, "alice")
+    join_study(db, study, "olga", role="analyst")
     participant = studies.register_participant(db, study=study, actor="alice", code="P07")
     return study.slug, participant.code, [b.id for b in participant.blocks]
 
@@ -70,7 +72,7 @@ def test_trial_flow_commands_and_bad_input(client: TestClient, db: Session) -> N
     slug, code, blocks = _participant(db)
     token = login(client, "alice")
     block = blocks[0]
-    with client.websocket_connect(f"/ws/blocks/{block}?csrf={token}") as ws:
+    with client.websocket_connect(f"/ws/blocks/{block}", subprotocols=socket_protocols(token)) as ws:
         hello = receive(ws, is_type("hello"))
         assert hello["role"] == "wizard"
         assert hello["snapshot"]["block"]["status"] == "pending"
@@ -131,7 +133,7 @@ def test_trial_flow_commands_and_bad_input(client: TestClient, db: Session) -> N
 def test_observer_sees_but_cannot_trigger(client: TestClient, db: Session) -> None:
     slug, code, blocks = _participant(db)
     token = login(client, "olga")
-    with client.websocket_connect(f"/ws/blocks/{blocks[0]}?csrf={token}") as ws:
+    with client.websocket_connect(f"/ws/blocks/{blocks[0]}", subprotocols=socket_protocols(token)) as ws:
         assert receive(ws, is_type("hello"))["role"] == "observer"
         for message in ({"type": "block", "action": "start"}, {"type": "command", "name": "stop"}):
             ws.send_text(json.dumps(message))
@@ -144,11 +146,27 @@ def test_socket_refuses_without_login_or_csrf(client: TestClient, db: Session) -
     from starlette.websockets import WebSocketDisconnect
 
     slug, code, blocks = _participant(db)
-    with pytest.raises(WebSocketDisconnect), client.websocket_connect(f"/ws/blocks/{blocks[0]}?csrf=x") as ws:
-        ws.receive_json()
-    login(client, "alice")
-    with pytest.raises(WebSocketDisconnect), client.websocket_connect(f"/ws/blocks/{blocks[0]}?csrf=wrong") as ws:
-        ws.receive_json()
+    url = f"/ws/blocks/{blocks[0]}"
+    with pytest.raises(WebSocketDisconnect) as refused, client.websocket_connect(url, subprotocols=socket_protocols("x")):
+        pass
+    assert refused.value.code == 4403  # not logged in
+    token = login(client, "alice")
+    refusals = {
+        "wrong token": dict(subprotocols=socket_protocols("wrong")),
+        "token only in the URL (the old handshake, which put it in access logs)": dict(url=f"{url}?csrf={token}"),
+        "token without the app's protocol": dict(subprotocols=[f"csrf.{token}"]),
+        "no protocols": dict(),
+    }
+    for why, how in refusals.items():
+        with pytest.raises(WebSocketDisconnect) as refused, client.websocket_connect(
+            how.get("url", url), subprotocols=how.get("subprotocols")
+        ):
+            pass
+        assert refused.value.code == 4403, why
+    with client.websocket_connect(url, subprotocols=socket_protocols(token)) as ws:
+        # A browser drops a socket whose server does not pick one of the protocols its page offered.
+        assert ws.accepted_subprotocol == "study-app"
+        assert receive(ws, is_type("hello"))["role"] == "wizard"
 
 
 def test_predictions_accept_override_reject(client: TestClient, db: Session) -> None:
@@ -156,7 +174,7 @@ def test_predictions_accept_override_reject(client: TestClient, db: Session) -> 
     token = login(client, "alice")
     block = blocks[0]
     headers = {"X-CSRF-Token": token}
-    with client.websocket_connect(f"/ws/blocks/{block}?csrf={token}") as ws:
+    with client.websocket_connect(f"/ws/blocks/{block}", subprotocols=socket_protocols(token)) as ws:
         receive(ws, is_type("hello"))
         assert client.post(f"/api/blocks/{block}/predictions", json={"gesture": "left", "confidence": 0.8},
                            headers=headers).status_code == 409  # block not running
