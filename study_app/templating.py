@@ -17,5 +17,7 @@ def render(request: Request, name: str, *, status_code: int = 200, **context: An
     from study_app.auth.dependencies import csrf_token
 
     context.setdefault("user", getattr(request.state, "user", None))
+    # What the user may do in the study the page is about (studies.dependencies sets it), or None.
+    context.setdefault("access", getattr(request.state, "study_access", None))
     context["csrf_token"] = csrf_token(request)
     return templates.TemplateResponse(request, name, context, status_code=status_code)
