@@ -18,6 +18,11 @@ class DatabaseNotCurrent(RuntimeError):
     """The database is behind (or ahead of) the code's migrations."""
 
 
+class MigrationRefused(RuntimeError):
+    """A migration found data it cannot convert safely; it stopped before changing anything and its
+    message says what to fix."""
+
+
 def alembic_config(database_url: str) -> Config:
     config = Config(str(ALEMBIC_INI))
     config.attributes["database_url"] = database_url

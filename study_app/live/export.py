@@ -90,7 +90,7 @@ def export_gestures(db: Session, settings: Any, *, study_slug: str, out: str | P
     participants = db.scalars(select(Participant).where(Participant.study_id == study.id,
                                                         Participant.status != DELETED).order_by(Participant.id))
     for participant in participants:
-        for stem in recordings.list_recordings(settings, study_slug=study.slug, participant_code=participant.code):
+        for stem in recordings.list_recordings(settings, study_id=study.id, participant_id=participant.id):
             recording = Recording.load(stem)
             decisions = list(db.scalars(select(Event).where(
                 Event.block_id == int(recording.meta["block_id"]), Event.type == "prediction.decision",

@@ -158,10 +158,12 @@ class LiveManager:
         await self.stop(block_id, actor=actor)
         recorder = None
         if self.settings.live_record:
-            stem = recordings.recording_stem(self.settings, study_slug=ctx.study_slug,
-                                          participant_code=ctx.participant_code, period=ctx.period,
-                                          block_id=block_id)
-            recorder = BlockRecorder(stem, {"study": ctx.study_slug, "participant": ctx.participant_code,
+            stem = recordings.recording_stem(self.settings, study_id=ctx.study_id,
+                                             participant_id=ctx.participant_id, period=ctx.period,
+                                             block_id=block_id)
+            recorder = BlockRecorder(stem, {"study": ctx.study_slug, "study_id": ctx.study_id,
+                                            "participant": ctx.participant_code,
+                                            "participant_id": ctx.participant_id,
                                             "period": ctx.period, "block_id": block_id,
                                             "condition": ctx.condition_code, "source": source.kind},
                                      fps=float(self.settings.camera_fps))

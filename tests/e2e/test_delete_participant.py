@@ -25,13 +25,13 @@ def test_admin_deletes_a_participant_and_their_recording(
     settings = live_server.settings
     block = participant.blocks[0]
     # A recording as the live pipeline writes it (the recorder directly: no camera needed).
-    stem = recordings.recording_stem(settings, study_slug=study.slug, participant_code="P01", period=1,
-                                  block_id=block.id)
+    stem = recordings.recording_stem(settings, study_id=study.id, participant_id=participant.id, period=1,
+                                     block_id=block.id)
     recorder = BlockRecorder(stem, {"block_id": block.id, "study": study.slug, "participant": "P01"}, fps=10.0)
     for index in range(10):
         recorder.write(np.zeros((48, 64, 3), np.uint8), 10**12 + index * 10**8, None, False)
     recorder.close()
-    folder = recordings.participant_dir(settings, study_slug=study.slug, participant_code="P01")
+    folder = recordings.participant_dir(settings, study_id=study.id, participant_id=participant.id)
     assert sorted(p.suffix for p in folder.iterdir()) == [".avi", ".json", ".npz"]
 
     page.goto(live_server.url + "/login")
@@ -58,4 +58,4 @@ def test_admin_deletes_a_participant_and_their_recording(
     assert page.locator("#participants tr", has_text="P02").locator("summary").count() == 1
     page.screenshot(path=str(artifacts / "participant_deleted.png"), full_page=True)
     assert not folder.exists()
-    assert recordings.list_recordings(settings, study_slug=study.slug) == []
+    assert recordings.list_recordings(settings, study_id=study.id) == []

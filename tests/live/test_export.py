@@ -15,6 +15,7 @@ from study_app.events.log import append_event
 from study_app.live.export import executed_gesture, export_gestures
 from study_app.live.recorder import BlockRecorder
 from study_app.studies import service as studies
+from study_app.studies.models import Participant
 
 
 @pytest.mark.parametrize(("payload", "gesture"), [
@@ -29,9 +30,11 @@ def test_executed_gesture(payload: dict[str, str | None], gesture: str | None) -
     assert executed_gesture(payload) == gesture
 
 
-def record_block(settings: Settings, slug: str, code: str, block_id: int, start_ns: int, frames: int) -> None:
-    stem = recordings.recording_stem(settings, study_slug=slug, participant_code=code, period=1, block_id=block_id)
-    recorder = BlockRecorder(stem, {"block_id": block_id, "study": slug, "participant": code}, fps=10.0)
+def record_block(settings: Settings, participant: Participant, block_id: int, start_ns: int, frames: int) -> None:
+    stem = recordings.recording_stem(settings, study_id=participant.study_id, participant_id=participant.id,
+                                     period=1, block_id=block_id)
+    recorder = BlockRecorder(stem, {"block_id": block_id, "study": participant.study.slug,
+                                    "participant": participant.code}, fps=10.0)
     rgb = np.zeros((48, 64, 3), np.uint8)
     for index in range(frames):  # 10 fps; nobody in view in the first 5 frames
         pose = np.full((33, 4), index / 100, np.float32)
@@ -46,7 +49,7 @@ def test_export_cuts_segments_around_decisions(db: Session, settings: Settings, 
     participant = studies.register_participant(db, study=study, actor="t", code="P03")
     block = participant.blocks[0]
     start = 1_000_000_000_000
-    record_block(settings, study.slug, participant.code, block.id, start, frames=60)  # 6 s
+    record_block(settings, participant, block.id, start, frames=60)  # 6 s
     decisions = [  # at 3 s (accepted left, suggested 0.5 s before), 4 s (rejected), 5.5 s (override)
         (start + 3_000_000_000, {"decision": "accept", "gesture": "left", "command": "turn_left",
                                  "decision_latency_ms": 500.0}),

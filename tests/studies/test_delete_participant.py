@@ -11,7 +11,7 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
-from support import login, make_user
+from support import join_study, login, make_user
 
 from study_app import recordings
 from study_app.audit import Audit
@@ -34,8 +34,8 @@ START_NS = 1_000_000_000_000
 def record(settings: Settings, slug: str, participant: Participant, frames: int = 30) -> Path:
     """A finished recording of the participant's first block (10 fps, synthetic landmarks)."""
     block = participant.blocks[0]
-    stem = recordings.recording_stem(settings, study_slug=slug, participant_code=participant.code,
-                                  period=block.period, block_id=block.id)
+    stem = recordings.recording_stem(settings, study_id=participant.study_id, participant_id=participant.id,
+                                     period=block.period, block_id=block.id)
     recorder = BlockRecorder(stem, {"block_id": block.id, "study": slug, "participant": participant.code}, fps=10.0)
     for index in range(frames):
         recorder.write(np.zeros((48, 64, 3), np.uint8), START_NS + index * 100_000_000,
@@ -78,7 +78,7 @@ def count(db: Session, model: type, *where: object) -> int:
 
 def test_delete_erases_personal_data_and_keeps_the_chain(db: Session, settings: Settings, demo: Participant) -> None:
     study, code = demo.study, demo.code
-    folder = recordings.participant_dir(settings, study_slug=study.slug, participant_code=code)
+    folder = recordings.participant_dir(settings, study_id=study.id, participant_id=demo.id)
     assert sorted(p.suffix for p in folder.iterdir()) == [".avi", ".json", ".npz"]
     assert code in set(reports.tidy_from_database(db, study=study)["participant"])
     assert reports.build_report(db, study=study).analysis.n_subjects == 4
@@ -90,7 +90,7 @@ def test_delete_erases_personal_data_and_keeps_the_chain(db: Session, settings: 
 
     assert counts == {"answers": 20, "responses": 2, "device_pairings": 1, "demographics": 2, "trial_notes": 1,
                       "recording_files": 3}
-    assert not folder.exists() and recordings.list_recordings(settings, study_slug=study.slug) == []
+    assert not folder.exists() and recordings.list_recordings(settings, study_id=study.id) == []
     assert count(db, Response, Response.participant_id == demo.id) == 0
     assert count(db, Answer) == 3 * 20  # the other three participants' answers are untouched
     assert count(db, DevicePairing, DevicePairing.participant_id == demo.id) == 0
@@ -104,7 +104,8 @@ def test_delete_erases_personal_data_and_keeps_the_chain(db: Session, settings: 
     assert verify_chain(db, study_id=study.id) is None
     audit = db.scalars(select(Audit).where(Audit.action == "participant.delete")).one()
     assert audit.actor == "root" and audit.target == f"participant:{code}" and audit.details == counts
-    assert db.scalars(select(Audit.details).where(Audit.action == "recordings.delete")).one() == {"files": 3}
+    assert db.scalars(select(Audit.details).where(Audit.action == "recordings.delete")).one() == {
+        "participant_id": demo.id, "code": "P01", "files": 3, "folder": f"study-{study.id}/participant-{demo.id}"}
 
     # Reports leave them out: no rows, not counted as excluded either, no demographics, no decisions.
     study = service.get_study(db, slug=study.slug)
@@ -129,7 +130,7 @@ def test_a_running_block_refuses_and_deletes_nothing(db: Session, settings: Sett
     db.rollback()
     assert demo.status != "deleted" and demo.demographics
     assert count(db, Response, Response.participant_id == demo.id) == 2
-    assert len(recordings.list_recordings(settings, study_slug="demo", participant_code=demo.code)) == 1
+    assert len(recordings.list_recordings(settings, study_id=demo.study_id, participant_id=demo.id)) == 1
     assert count(db, Audit, Audit.action == "participant.delete") == 0
 
 
@@ -149,7 +150,7 @@ def test_exports_leave_a_deleted_participant_out(db: Session, settings: Settings
         assert set(before.manifest["subject"]) == {"P01"}  # P01's recorded, accepted `left`
         assert cli.main(["participant", "delete", "demo", "P01"]) == 2  # no --yes: nothing deleted
         assert "--yes" in capsys.readouterr().err
-        assert len(recordings.list_recordings(settings, study_slug="demo", participant_code="P01")) == 1
+        assert len(recordings.list_recordings(settings, study_id=demo.study_id, participant_id=demo.id)) == 1
         assert cli.main(["participant", "delete", "demo", "P99", "--yes"]) == 2
         assert "no participant 'P99'" in capsys.readouterr().err
         assert cli.main(["participant", "delete", "demo", "P01", "--yes"]) == 0
@@ -177,8 +178,10 @@ def test_the_study_page_deletes_for_admins_only(client: TestClient, db: Session,
                                                 demo: Participant) -> None:
     make_user(db, "root", "admin")
     make_user(db, "alice", "experimenter")
+    # A study analyst reads only (a study experimenter may delete: tests/studies/test_membership_matrix.py).
+    join_study(db, demo.study, "alice", role="analyst")
     url = "/studies/demo/participants/P01/delete"
-    folder = recordings.participant_dir(settings, study_slug="demo", participant_code="P01")
+    folder = recordings.participant_dir(settings, study_id=demo.study_id, participant_id=demo.id)
 
     csrf = login(client, "alice")
     assert "Delete personal data" not in client.get("/studies/demo").text
