@@ -50,6 +50,26 @@ def report_status(db: DbSession, user: CurrentExperimenter, study: CurrentStudy)
     return JSONResponse({"submitted": service.submitted_count(db, study=study)})
 
 
+# The report is a whole HTML document with its own <style> and inline SVG figures; the page shows it
+# in a sandboxed frame loaded from here, under a policy of its own: styles and data: images only, no
+# script, framed by this server's pages only (the app's strict policy would block its styles).
+REPORT_VIEW_HEADERS = {
+    "Content-Security-Policy": "default-src 'none'; style-src 'unsafe-inline'; img-src data:; "
+    "frame-ancestors 'self'; base-uri 'none'; form-action 'none'; sandbox",
+    "X-Frame-Options": "SAMEORIGIN",
+    "Cache-Control": "no-store",
+}
+
+
+@router.get("/studies/{slug}/report/view")
+def report_view(db: DbSession, user: CurrentExperimenter, study: CurrentStudy) -> Response:
+    try:
+        report = service.build_report(db, study=study)
+    except NotEnoughData as exc:
+        raise HTTPException(409, str(exc)) from exc
+    return Response(report.html(), media_type="text/html; charset=utf-8", headers=REPORT_VIEW_HEADERS)
+
+
 @router.get("/studies/{slug}/report/{name}")
 def download(db: DbSession, user: CurrentExperimenter, study: CurrentStudy, name: str) -> Response:
     if name not in DOWNLOADS:

@@ -5,10 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 
 from sqlalchemy.orm import Session
-from support import PASSWORD, LiveServer, make_user
+from support import PASSWORD, LiveServer, join_study, make_user
 
 from study_app.demo import ensure_demo
 from study_app.reports.router import DOWNLOADS
+from study_app.studies.service import get_study
 
 
 def test_report_page_downloads_every_export(
@@ -16,6 +17,7 @@ def test_report_page_downloads_every_export(
 ) -> None:
     list(ensure_demo(live_db, first_run=False, simulate=8))
     make_user(live_db, "ana", role="analyst")
+    join_study(live_db, get_study(live_db, slug="demo"), "ana", role="analyst")  # demo has no creator
     page.goto(live_server.url + "/login?next=/studies/demo/report")
     page.fill("input[name=username]", "ana")
     page.fill("input[name=password]", PASSWORD)

@@ -11,6 +11,7 @@ import pytest
 from fastapi.testclient import TestClient
 from scipy import stats
 from sqlalchemy.orm import Session
+from support import join_study
 
 from study_app.demo import ensure_demo
 from study_app.reports import service
@@ -70,8 +71,12 @@ def test_report_page_and_every_download(
     logged_in: tuple[TestClient, str], db: Session, demo: str, tmp_path: Path
 ) -> None:
     client, _ = logged_in
+    join_study(db, get_study(db, slug="demo"), "alice", role="analyst")  # the demo study has no creator
     page = client.get("/studies/demo/report")
-    assert page.status_code == 200 and "Cronbach" in page.text and "Bonferroni" in page.text
+    assert page.status_code == 200 and 'src="/studies/demo/report/view"' in page.text
+    view = client.get("/studies/demo/report/view")  # the page's sandboxed frame
+    assert view.status_code == 200 and "Cronbach" in view.text and "Bonferroni" in view.text
+    assert "sandbox" in view.headers["content-security-policy"]
     assert client.get("/studies/demo/report/status").json() == {"submitted": 12}
     from study_app.reports.router import DOWNLOADS
 
@@ -129,3 +134,19 @@ def test_wizard_model_agreement_from_logged_decisions(db: Session, demo: str) ->
     assert agreement["latency_median"] == pytest.approx(535.0)
     html = service.build_report(db, study=study).html()
     assert "Wizard-model agreement" in html and "κ" in html
+
+
+def test_the_plans_sums_of_squares_reach_the_mixed_anova(db: Session, demo: str) -> None:
+    from study_app.studies.schemas import AnalysisPlan
+
+    assert AnalysisPlan().ss_type == 3 and AnalysisPlan(ss_type=2).ss_type == 2
+    with pytest.raises(ValueError, match="ss_type"):
+        AnalysisPlan(ss_type=1)
+    study = get_study(db, slug=demo)
+    default = service._compute_report(db, study=study)  # uncached: the design is changed below
+    assert default.analysis.ss_type == 3 and set(default.analysis.mixed_anova["ss_type"]) == {3}
+    assert "type III sums of squares" in default.html()
+    study.design = {**study.design, "analysis": {**study.design.get("analysis", {}), "ss_type": 2}}
+    type_2 = service._compute_report(db, study=study)
+    assert type_2.analysis.ss_type == 2 and set(type_2.analysis.mixed_anova["ss_type"]) == {2}
+    assert "type II sums of squares" in type_2.html()

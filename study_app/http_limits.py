@@ -1,0 +1,213 @@
+"""ASGI middlewares that act before a route runs: request limits and security headers.
+
+Pure ASGI (not BaseHTTPMiddleware) so nothing buffers a body on the way in.
+
+- RequestGate (inside SessionMiddleware, so scope["session"] is decoded already) refuses, before one
+  byte of the body is read:
+  * a request that carries a body to a console route while its session does not even claim a login
+    (401; auth.dependencies.session_has_login; the real check, which knows revoked sessions, stays
+    in the route dependencies). Requests without a body (page GETs) pass and get the routes' usual
+    answer, a redirect to /login.
+  * a body whose Content-Length exceeds the route's limit (413). A body without Content-Length
+    (chunked) is counted as it streams in and cut at the limit (413 too).
+- SecurityHeaders adds a strict Content-Security-Policy and its companions to every HTTP response
+  that does not set its own (the report's sandboxed view does).
+WebSocket messages are bounded by uvicorn's ws_max_size (`study-app serve` sets it from
+Settings.max_websocket_message_bytes).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Mapping
+from typing import Any
+
+from starlette.exceptions import HTTPException
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from study_app.auth.dependencies import session_has_login
+
+__all__ = ["PUBLIC_PATHS", "PUBLIC_PREFIXES", "RequestGate", "RequestTooLarge", "SecurityHeaders", "content_security_policy"]
+
+# Routes anyone may send a body to: the login form, and the device pages and APIs, which
+# authenticate by their device cookie (devices.service.resolve_token), not by a console login.
+PUBLIC_PATHS = frozenset({"/login", "/logout", "/t", "/remote", "/remote/status", "/camera", "/camera/status"})
+PUBLIC_PREFIXES = ("/static/", "/api/tablet/", "/t/")
+BODYLESS_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
+
+
+def is_public(path: str) -> bool:
+    return path in PUBLIC_PATHS or path.startswith(PUBLIC_PREFIXES)
+
+
+def describe_bytes(count: int) -> str:
+    if count >= 1024 * 1024 and count % (1024 * 1024) == 0:
+        return f"{count // (1024 * 1024)} MiB"
+    if count >= 1024 and count % 1024 == 0:
+        return f"{count // 1024} KiB"
+    return f"{count:,} bytes"
+
+
+def too_large_message(limit: int) -> str:
+    return (f"The request is too large: this address accepts at most {describe_bytes(limit)}. "
+            "If this was a file, check that it is the right one.")
+
+
+class RequestTooLarge(HTTPException):
+    """Raised from the counting `receive` when a streamed body passes its limit. An HTTPException,
+    so FastAPI's body parsing passes it on as is (it turns other errors into a 400) and the app's
+    handler answers 413 with the message."""
+
+    def __init__(self, limit: int) -> None:
+        super().__init__(413, too_large_message(limit))
+
+
+def _header(scope: Scope, name: bytes) -> str | None:
+    for key, value in scope.get("headers", ()):
+        if key == name:
+            return str(value.decode("latin-1"))
+    return None
+
+
+def _wants_html(scope: Scope) -> bool:
+    return not scope["path"].startswith("/api/") and "text/html" in (_header(scope, b"accept") or "")
+
+
+async def _refuse(scope: Scope, send: Send, status: int, message: str) -> None:
+    """A short answer sent without touching the body: the app's error page for a browser, JSON else.
+    The connection is closed after it (uvicorn does not keep alive a request whose body was left unread)."""
+    if _wants_html(scope):
+        from starlette.requests import Request
+
+        from study_app.templating import templates
+
+        response: Any = templates.TemplateResponse(
+            Request(scope), "error.html", {"status": status, "message": message, "user": None, "csrf_token": ""},
+            status_code=status)
+        body, content_type = response.body, b"text/html; charset=utf-8"
+    else:
+        body, content_type = json.dumps({"detail": message}).encode(), b"application/json"
+    await send({"type": "http.response.start", "status": status, "headers": [
+        (b"content-type", content_type), (b"content-length", str(len(body)).encode()), (b"connection", b"close")]})
+    await send({"type": "http.response.body", "body": body})
+
+
+class RequestGate:
+    """Login claim and body size checked before the route reads the body (see the module's doc)."""
+
+    def __init__(self, app: ASGIApp, *, max_body_bytes: int, route_limits: Mapping[str, int] | None = None) -> None:
+        self.app = app
+        self.max_body_bytes = max_body_bytes
+        self.route_limits = dict(route_limits or {})
+
+    def limit_for(self, path: str) -> int:
+        return self.route_limits.get(path, self.max_body_bytes)
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        path: str = scope["path"]
+        length_header = _header(scope, b"content-length")
+        has_body = (scope["method"] not in BODYLESS_METHODS or _header(scope, b"transfer-encoding") is not None
+                    or (length_header is not None and length_header.strip() != "0"))
+        if has_body and not is_public(path) and not session_has_login(scope.get("session") or {}):
+            await _refuse(scope, send, 401, "Log in first.")
+            return
+        limit = self.limit_for(path)
+        if length_header is not None:
+            try:
+                declared = int(length_header)
+            except ValueError:
+                await _refuse(scope, send, 400, "The Content-Length header is not a number.")
+                return
+            if declared > limit:
+                await _refuse(scope, send, 413, too_large_message(limit))
+                return
+
+        received = 0
+        started = False
+
+        async def counting_receive() -> Message:
+            nonlocal received
+            message = await receive()
+            if message["type"] == "http.request":
+                received += len(message.get("body", b""))
+                if received > limit:
+                    raise RequestTooLarge(limit)
+            return message
+
+        async def tracking_send(message: Message) -> None:
+            nonlocal started
+            if message["type"] == "http.response.start":
+                started = True
+            await send(message)
+
+        try:
+            await self.app(scope, counting_receive, tracking_send)
+        except RequestTooLarge as exc:  # read outside a route (no handler caught it)
+            if not started:
+                await _refuse(scope, send, 413, str(exc.detail))
+
+
+# Host headers that may be written into the policy (a hostname or address, an optional port).
+_HOST = re.compile(r"^(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+)(:\d{1,5})?$")
+
+
+def content_security_policy(host: str | None, *, viser_port: int | None) -> str:
+    """The policy of every page: only this server's own scripts, styles and sockets; the viser 3D
+    view (its own port on the host the browser used) as the only frame from elsewhere."""
+    connect = ["'self'"]
+    frames = ["'self'"]
+    match = _HOST.match(host or "")
+    if match:
+        # 'self' covers same-origin ws:/wss: in CSP 3 browsers; older Safari (lab iPads) needs them named.
+        connect += [f"ws://{host}", f"wss://{host}"]
+        if viser_port:
+            frames.append(f"http://{match.group(1)}:{viser_port}")
+    return "; ".join([
+        "default-src 'self'",
+        "script-src 'self'",
+        "style-src 'self'",
+        "img-src 'self' data: blob:",
+        f"connect-src {' '.join(connect)}",
+        f"frame-src {' '.join(frames)}",
+        "frame-ancestors 'none'",
+        "object-src 'none'",
+        "base-uri 'none'",
+        "form-action 'self'",
+    ])
+
+
+FIXED_HEADERS = (
+    (b"x-content-type-options", b"nosniff"),
+    (b"referrer-policy", b"no-referrer"),
+    (b"x-frame-options", b"DENY"),
+)
+
+
+class SecurityHeaders:
+    """CSP, nosniff, no referrer and no framing on every HTTP response that does not set its own."""
+
+    def __init__(self, app: ASGIApp, *, viser_port: int | None) -> None:
+        self.app = app
+        self.viser_port = viser_port
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        policy = content_security_policy(_header(scope, b"host"), viser_port=self.viser_port).encode()
+
+        async def with_headers(message: Message) -> None:
+            if message["type"] == "http.response.start":
+                headers = list(message.get("headers", ()))
+                present = {key.lower() for key, _ in headers}
+                for key, value in ((b"content-security-policy", policy), *FIXED_HEADERS):
+                    if key not in present:
+                        headers.append((key, value))
+                message = {**message, "headers": headers}
+            await send(message)
+
+        await self.app(scope, receive, with_headers)
