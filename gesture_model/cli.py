@@ -217,7 +217,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(list(argv) if argv is not None else None)
     try:
         return int(args.run(args))
-    except (ValueError, MediaPipeUnavailableError) as error:  # CheckpointError is a ValueError
+    # Refusals of the input: CheckpointError and UnsafePickleError are ValueErrors; OSError is a file
+    # that is missing or unreadable (its message names the file). One line, status 2, no traceback.
+    except (ValueError, OSError, MediaPipeUnavailableError) as error:
         print(f"gesture-model {args.command}: error: {error}", file=sys.stderr)
         return 2
 

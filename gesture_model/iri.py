@@ -39,8 +39,9 @@ _NUMPY_GLOBALS: dict[tuple[str, str], Any] = {
 CLIP_NAME = re.compile(r"^(?P<gesture>[a-z]+)_(?P<repetition>\d+)_(?P<distance>\d+)m_(?P<framing>upper|full)$")
 
 
-class UnsafePickleError(pickle.UnpicklingError):
-    """The pickle names a global outside the allowed set."""
+class UnsafePickleError(pickle.UnpicklingError, ValueError):
+    """The pickle names a global outside the allowed set (a ValueError too: it is bad input, like the
+    other refusals of a landmark file)."""
 
 
 class LandmarkListRecord:
@@ -145,11 +146,18 @@ def load_landmark_pickle(path: str | Path) -> np.ndarray:
         except ValueError as error:
             raise ValueError(f"{path} is not a .npy file: {error}") from None
         read_header = npy_format.read_array_header_1_0 if version == (1, 0) else npy_format.read_array_header_2_0
-        shape, _fortran, dtype = read_header(handle)
-        if dtype.hasobject:
-            array = RestrictedUnpickler(io.BytesIO(handle.read())).load()
-        else:
-            array = np.fromfile(handle, dtype=dtype).reshape(shape)
+        try:
+            shape, _fortran, dtype = read_header(handle)
+            if dtype.hasobject:
+                array = RestrictedUnpickler(io.BytesIO(handle.read())).load()
+            else:
+                array = np.fromfile(handle, dtype=dtype).reshape(shape)
+        except UnsafePickleError as error:
+            raise UnsafePickleError(f"{path}: {error}") from None
+        # What a truncated or corrupt header or pickle raises (EOFError: the data ends mid-way; the
+        # others: opcodes or reconstruction arguments that make no sense).
+        except (pickle.UnpicklingError, EOFError, ValueError, TypeError, KeyError, IndexError) as error:
+            raise ValueError(f"{path} is truncated or corrupt: {str(error) or type(error).__name__}") from None
     return _landmark_array(array, path)
 
 

@@ -2,9 +2,9 @@
 
 `parse_yaml_with_lines` builds `LineDict` / `LineList` (a dict / list that knows its line and the
 line of each key or item) and refuses duplicate keys (PyYAML would silently keep the last);
-`read_yaml` turns YAML syntax errors into a `YamlError` with the file and line; `line_at` finds the
-line of a validation error's location. The study design loader (`load_yaml_model`) and the
-questionnaire instrument loader (`questionnaire.definitions`) both use them.
+`read_yaml` turns YAML syntax errors and nesting deeper than `MAX_DEPTH` into a `YamlError` with the
+file and line; `line_at` finds the line of a validation error's location. The study design loader
+(`load_yaml_model`) and the questionnaire instrument loader (`questionnaire.definitions`) both use them.
 """
 
 from __future__ import annotations
@@ -40,8 +40,28 @@ class LineList(list[Any]):
     item_lines: list[int]
 
 
+# Deeper than any study design or instrument needs; PyYAML composes nodes recursively, so 1,000
+# nested `[` would otherwise end in a RecursionError instead of an error naming the line.
+MAX_DEPTH = 50
+
+
 class _LineLoader(yaml.SafeLoader):
-    """A SafeLoader building LineDict / LineList that refuses duplicate keys."""
+    """A SafeLoader building LineDict / LineList that refuses duplicate keys and deep nesting."""
+
+    def __init__(self, stream: str) -> None:
+        super().__init__(stream)
+        self._depth = 0
+
+    def compose_node(self, parent: yaml.Node | None, index: Any) -> yaml.Node | None:
+        self._depth += 1
+        try:
+            if self._depth > MAX_DEPTH:
+                raise yaml.composer.ComposerError(
+                    None, None, f"nested deeper than {MAX_DEPTH} levels", self.peek_event().start_mark
+                )
+            return super().compose_node(parent, index)  # type: ignore[no-any-return]
+        finally:
+            self._depth -= 1
 
 
 def _construct_line_dict(loader: _LineLoader, node: yaml.MappingNode) -> Iterator[LineDict]:
@@ -96,6 +116,8 @@ def read_yaml(text: str, *, filename: str = "<yaml>") -> Any:
         raise YamlError(filename, mark.line + 1 if mark else None, detail) from exc
     except yaml.YAMLError as exc:
         raise YamlError(filename, None, str(exc)) from exc
+    except RecursionError:  # a structure the depth limit did not catch (e.g. deep aliases)
+        raise YamlError(filename, None, "the YAML is nested too deeply to read") from None
 
 
 def line_at(data: Any, location: tuple[Any, ...]) -> int | None:

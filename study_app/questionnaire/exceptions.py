@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from study_app.inputs import preview
+
 
 class QuestionnaireError(ValueError):
     """A questionnaire request that cannot be carried out (answered 400 unless a subclass says otherwise)."""
@@ -36,4 +38,4 @@ class AnswerInvalid(ValueError):
         self.reason = reason
 
     def __str__(self) -> str:
-        return f"item {self.item_key!r}: {self.reason}"
+        return f"item {preview(self.item_key)}: {self.reason}"

@@ -6,6 +6,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from study_app.inputs import MAX_EPOCH_MS
 from study_app.questionnaire.definitions import Instrument, Item
 
 # Generated on the tablet from crypto.getRandomValues (randomUUID needs HTTPS, which a lab LAN may lack).
@@ -22,7 +23,11 @@ class AnswerIn(_Strict):
     value: int | float | str
     rev: int = Field(default=1, ge=1, le=100_000)
     # When the participant tapped, in the tablet's clock (ms since the epoch); queued answers keep it.
-    answered_at_ms: int | None = Field(default=None, ge=0)
+    # A clock reset to 1970 is accepted (the service keeps the server's time instead): refusing it
+    # would make the tablet drop the answer. A time past 2100 is garbage and answered 422.
+    answered_at_ms: int | None = Field(
+        default=None, ge=0, le=MAX_EPOCH_MS, description="ms since 1970-01-01 UTC, before 2100-01-01"
+    )
 
 
 class SubmitIn(_Strict):

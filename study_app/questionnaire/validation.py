@@ -10,6 +10,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
+from study_app.inputs import preview
 from study_app.questionnaire.definitions import Instrument, Item
 from study_app.questionnaire.exceptions import AnswerInvalid
 from study_app.questionnaire.rules import POINT_TYPES
@@ -52,16 +53,19 @@ def _as_number(item: Item, value: Any) -> float:
     if isinstance(value, bool):
         raise AnswerInvalid(item.key, f"expected a number, got {str(value).lower()}")
     if isinstance(value, int | float):
-        number = float(value)
+        try:
+            number = float(value)
+        except OverflowError:  # an integer of hundreds of digits has no float
+            raise AnswerInvalid(item.key, f"expected a finite number, got {preview(value)}") from None
     elif isinstance(value, str):
         try:
             number = float(value.strip())
         except ValueError:
-            raise AnswerInvalid(item.key, f"expected a number, got {value!r}") from None
+            raise AnswerInvalid(item.key, f"expected a number, got {preview(value)}") from None
     else:
         raise AnswerInvalid(item.key, f"expected a number, got {type(value).__name__}")
     if not math.isfinite(number):
-        raise AnswerInvalid(item.key, f"expected a finite number, got {value!r}")
+        raise AnswerInvalid(item.key, f"expected a finite number, got {preview(value)}")
     return number
 
 
@@ -69,7 +73,7 @@ def _validate_point(item: Item, value: Any) -> int:
     number = _as_number(item, value)
     points = int(item.points or 0)
     if not number.is_integer():
-        raise AnswerInvalid(item.key, f"expected a whole number from 1 to {points}, got {value!r}")
+        raise AnswerInvalid(item.key, f"expected a whole number from 1 to {points}, got {preview(value)}")
     if not 1 <= number <= points:
         raise AnswerInvalid(item.key, f"out of range: {number:g} is not between 1 and {points}")
     return int(number)
@@ -104,7 +108,7 @@ def _validate_choice(item: Item, value: Any) -> int | str:
         if str(choice.value) == given:
             return choice.value
     allowed = ", ".join(str(choice.value) for choice in item.choices or ())
-    raise AnswerInvalid(item.key, f"{value!r} is not one of the allowed choices ({allowed})")
+    raise AnswerInvalid(item.key, f"{preview(value)} is not one of the allowed choices ({allowed})")
 
 
 def _validate_text(item: Item, value: Any) -> str:
