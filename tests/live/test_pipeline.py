@@ -36,12 +36,22 @@ def synthetic_video(path: Path, frames: int = 20, fps: float = 20.0) -> Path:
 class EveryFrameVideo(VideoFileSource):
     """A clip played as the camera that never gets ahead of the pipeline: each frame is offered once the
     previous one was taken. A loaded machine then changes how long the clip takes, never which frames
-    are classified (a real camera's latest-frame-wins drops, timed by the wall clock, would)."""
+    are classified (a real camera's latest-frame-wins drops, timed by the wall clock, would). Frames are
+    stamped with the clip's own time, so the predictor's time window holds the same frames however
+    slowly a busy machine processes them."""
 
-    def _push(self, **frame: Any) -> Frame:
+    _start_ns: int | None = None
+
+    def _push(self, *, source_time_s: float | None = None, **frame: Any) -> Frame:
         while not self.slot.wait_empty(0.5) and not self._stop.is_set():
             pass
-        return super()._push(**frame)
+        assert source_time_s is not None, "a video file's frames carry their time in the clip"
+        if self._start_ns is None:
+            self._start_ns = time.monotonic_ns()
+        self._seq += 1
+        stamped = Frame(self._seq, self._start_ns + round(source_time_s * 1e9), source_time_s=source_time_s, **frame)
+        self.slot.put(stamped)
+        return stamped
 
 
 def run_until_ended(pipeline: LivePipeline, timeout_s: float = 120.0) -> None:
@@ -116,7 +126,9 @@ def test_a_left_clip_is_suggested_as_left(static_checkpoint: Path, left_clip: Pa
     assert models.predicts, models.messages
     suggestions: list[Suggestion] = []
     skeletons: list[tuple[np.ndarray | None, np.ndarray | None]] = []
-    pipeline = LivePipeline(EveryFrameVideo(left_clip), models=models, config=PipelineConfig(hold_frames=3),
+    # The server's default hold (5 frames): the briefly trained model passes through `yes` for 3-4
+    # frames as the arm rises (on some CPUs), which the hold is there to keep from being suggested.
+    pipeline = LivePipeline(EveryFrameVideo(left_clip), models=models, config=PipelineConfig(),
                             on_suggestion=suggestions.append,
                             on_skeleton=lambda pose, world: skeletons.append((pose, world)))
     run_until_ended(pipeline)
