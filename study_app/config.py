@@ -24,9 +24,24 @@ class Settings(BaseSettings):
     port: int = 8000
     # Cookies marked Secure only when served over HTTPS (a lab LAN usually serves plain HTTP).
     secure_cookies: bool = False
-    session_max_age_s: int = 12 * 3600
-    login_max_failures: int = 5
-    login_window_s: int = 15 * 60
+    # A console login ends this long after it started (absolute), or after this long without a
+    # request (idle), whichever comes first; logout, a password change or disabling the account end
+    # it at once (auth.sessions).
+    session_max_age_s: int = Field(default=12 * 3600, ge=60)
+    session_idle_s: int = Field(default=2 * 3600, ge=60)
+    # Failed logins (auth.service.LoginThrottle): after this many failures for one account from one
+    # client address, and after this many from one client address for any accounts (a lab NAT has
+    # many people behind one address), each next attempt waits a delay that doubles from the first
+    # to the last; a key is forgotten this long after its last failure.
+    login_free_failures: int = Field(default=3, ge=1)
+    login_client_free_failures: int = Field(default=20, ge=1)
+    login_first_delay_s: float = Field(default=1.0, gt=0)
+    login_max_delay_s: float = Field(default=300.0, gt=0)
+    login_forget_after_s: float = Field(default=3600.0, gt=0)
+    # Reverse proxies whose X-Forwarded-For / X-Forwarded-Proto uvicorn believes (comma-separated
+    # addresses or networks, e.g. "127.0.0.1" for a proxy on this machine); empty: none, so the
+    # client address is always the TCP peer and a forged header cannot pick the throttled client.
+    trusted_proxies: str = ""
 
     robot_adapter: str = "simulated"  # simulated | rosbridge | ros2 | log_only
     # The robot this server drives. A running block holds it: a second block cannot start on it
@@ -80,6 +95,20 @@ class Settings(BaseSettings):
     live_record: bool = True
 
     pairing_code_ttl_s: int = Field(default=600, ge=30)
+    # Pairing limits per client address (devices.limits): wrong codes typed into the console inside
+    # a window, and codes waiting to be paired at once (a lab of 20 tablets, 20 cameras and 20 remotes
+    # behind one NAT address fits); never-paired rows are purged every purge interval.
+    pairing_max_failures: int = Field(default=20, ge=1)
+    pairing_failure_window_s: int = Field(default=600, ge=1)
+    pairing_max_pending_per_client: int = Field(default=60, ge=1)
+    pairing_purge_interval_s: float = Field(default=60, gt=0)
+
+    # Request limits, checked before a body is read (study_app.http_limits): any request body, the
+    # study-design upload (its own route refuses designs over 256 KiB with a clearer message), and
+    # one WebSocket message (a camera frame is at most 2,000,000 bytes; uvicorn's ws_max_size).
+    max_body_bytes: int = Field(default=1024 * 1024, ge=1024)
+    max_upload_bytes: int = Field(default=2 * 1024 * 1024, ge=1024)
+    max_websocket_message_bytes: int = Field(default=4 * 1024 * 1024, ge=64 * 1024)
     # The tablet's questionnaire layout: every item on one scrolling page, or one item per screen
     # ("paged"). A kiosk can override it with /t?layout=paged.
     tablet_layout: Literal["list", "paged"] = "list"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from functools import partial
 from pathlib import Path
 
 from fastapi import FastAPI, Request
@@ -13,16 +14,22 @@ from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.middleware.sessions import SessionMiddleware
 
+from study_app.api_docs import router as api_docs_router
 from study_app.auth.exceptions import LoginRequired
 from study_app.auth.router import router as auth_router
 from study_app.auth.service import LoginThrottle
 from study_app.config import Settings, get_settings
 from study_app.db import make_engine, make_session_factory
+from study_app.devices.limits import PairingGuard, purging_expired_pairings
 from study_app.devices.router import router as devices_router
+from study_app.devices.service import purge_stale
+from study_app.http_limits import RequestGate, SecurityHeaders
+from study_app.inputs import clip
 from study_app.live.manager import open_live
 from study_app.live.router import router as live_router
 from study_app.migrate import check_current
 from study_app.questionnaire.router import router as questionnaire_router
+from study_app.recordings import move_legacy_recordings
 from study_app.reports.router import router as reports_router
 from study_app.studies.exceptions import ParticipantNotFound, StudyError, StudyNotFound
 from study_app.studies.router import router as studies_router
@@ -43,11 +50,16 @@ def _error_response(request: Request, status: int, message: str) -> Response:
     return JSONResponse({"detail": message}, status_code=status)
 
 
-def _readable_validation_error(exc: RequestValidationError) -> str:
+def _readable_validation_error(exc: RequestValidationError, shown_errors: int = 5) -> str:
+    """The first few problems as "field: message". Never the input itself, and every part is cut
+    short: a field path can hold a client's dict key, a message a custom validator's text."""
+    errors = exc.errors()
     parts = []
-    for error in exc.errors():
-        field = ".".join(str(p) for p in error.get("loc", ()) if p not in ("body", "query", "path", "form"))
-        parts.append(f"{field or 'request'}: {error.get('msg')}")
+    for error in errors[:shown_errors]:
+        field = ".".join(clip(str(p)) for p in error.get("loc", ()) if p not in ("body", "query", "path", "form"))
+        parts.append(f"{field or 'request'}: {clip(str(error.get('msg')), 300)}")
+    if len(errors) > shown_errors:
+        parts.append(f"and {len(errors) - shown_errors} more")
     return "; ".join(parts) or "The request is not valid."
 
 
@@ -88,6 +100,13 @@ def install_error_handlers(app: FastAPI) -> None:
         return _error_response(request, 500, "Something went wrong on the server; it has been logged.")
 
 
+def purge_expired_pairings(app: FastAPI) -> int:
+    with app.state.session_factory() as db:
+        count = purge_stale(db)
+        db.commit()
+    return count
+
+
 def create_app(settings: Settings | None = None, *, check_migrations: bool = True) -> FastAPI:
     settings = settings or get_settings()
     settings.data_dir.mkdir(parents=True, exist_ok=True)
@@ -97,17 +116,34 @@ def create_app(settings: Settings | None = None, *, check_migrations: bool = Tru
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        async with open_runtime(app), open_live(app):  # robot, event bus, socket hub, viser; camera pipeline
+        with app.state.session_factory() as db:  # once: recordings from before folders were named by ids
+            move_legacy_recordings(db, app.state.settings)
+        async with (
+            open_runtime(app),  # robot, event bus, socket hub, viser
+            open_live(app),  # camera pipeline
+            purging_expired_pairings(partial(purge_expired_pairings, app), interval_s=settings.pairing_purge_interval_s),
+        ):
             yield
         app.state.engine.dispose()
 
-    app = FastAPI(
-        title="Study platform", lifespan=lifespan, docs_url="/api/docs", openapi_url="/api/openapi.json"
-    )
+    # The OpenAPI schema and its pages are served by api_docs_router, to logged-in users only.
+    app = FastAPI(title="Study platform", lifespan=lifespan, docs_url=None, redoc_url=None, openapi_url=None)
     app.state.settings = settings
     app.state.engine = make_engine(database_url)
     app.state.session_factory = make_session_factory(app.state.engine)
-    app.state.login_throttle = LoginThrottle(settings.login_max_failures, settings.login_window_s)
+    app.state.login_throttle = LoginThrottle(
+        free_failures=settings.login_free_failures, client_free_failures=settings.login_client_free_failures,
+        first_delay_s=settings.login_first_delay_s, max_delay_s=settings.login_max_delay_s,
+        forget_after_s=settings.login_forget_after_s,
+    )
+    app.state.pairing_guard = PairingGuard(
+        max_failures=settings.pairing_max_failures, failure_window_s=settings.pairing_failure_window_s,
+        max_pending=settings.pairing_max_pending_per_client,
+    )
+    # Middlewares run outermost last-added first: SecurityHeaders, SessionMiddleware, RequestGate. The
+    # gate sits inside the session middleware, which has decoded the cookie into scope["session"].
+    app.add_middleware(RequestGate, max_body_bytes=settings.max_body_bytes,
+                       route_limits={"/studies/upload": settings.max_upload_bytes})
     app.add_middleware(
         SessionMiddleware,
         secret_key=settings.resolved_secret_key(),
@@ -116,7 +152,9 @@ def create_app(settings: Settings | None = None, *, check_migrations: bool = Tru
         same_site="strict",
         https_only=settings.secure_cookies,
     )
+    app.add_middleware(SecurityHeaders, viser_port=settings.viser_port if settings.enable_viser else None)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+    app.include_router(api_docs_router)
     app.include_router(auth_router)
     app.include_router(studies_router)
     app.include_router(questionnaire_router)

@@ -34,6 +34,14 @@ def make_user(db: Session, username: str = "alice", role: str = "experimenter") 
     create_experimenter(db, username=username, password=PASSWORD, role=role)
 
 
+def join_study(db: Session, study: Any, *usernames: str, role: str = "experimenter") -> None:
+    """Make accounts members of a study made in a test without a creator (only admins reach those)."""
+    from study_app.studies.membership import add_member
+
+    for username in usernames:
+        add_member(db, study=study, username=username, role=role, actor=None)
+
+
 # The dead-man heartbeat of a page that can move the robot (the server echoes it back as is).
 HEARTBEAT = '{"type":"heartbeat"}'
 
@@ -120,8 +128,11 @@ class LiveServer:
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.app = create_app(settings)
+        from study_app.cli.server import proxy_options
+
         config = uvicorn.Config(
-            self.app, host="127.0.0.1", port=self.port, log_level="warning", ws="websockets"
+            self.app, host="127.0.0.1", port=self.port, log_level="warning", ws="websockets",
+            **proxy_options(settings),  # forwarded headers as `study-app serve` treats them
         )
         self.server = uvicorn.Server(config)
         self.thread = threading.Thread(target=self.server.run, daemon=True)

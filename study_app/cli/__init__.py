@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from pydantic import ValidationError
+
 from study_app.cli import accounts, analysis, exports, robot, server, studies
 from study_app.cli.common import CliError, Handler, open_session
 from study_app.config import get_settings
@@ -35,9 +37,18 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     func: Handler = args.func
-    settings = get_settings()
+    try:
+        settings = get_settings()
+    except ValidationError as exc:  # a STUDY_APP_* variable (or .env line) that is not valid
+        first = exc.errors()[0]
+        name = "STUDY_APP_" + "_".join(str(part) for part in first["loc"]).upper()
+        print(f"study-app: the setting {name} is not valid: {first['msg']}", file=sys.stderr)
+        return 2
     try:
         return int(func(args, settings))
     except CliError as exc:
+        print(f"study-app: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a file to read that is missing, a folder to write that cannot be: it names it
         print(f"study-app: {exc}", file=sys.stderr)
         return 2

@@ -8,6 +8,8 @@ import argparse
 from collections.abc import Callable
 from typing import Any, TypeAlias
 
+from sqlalchemy import make_url
+from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session
 
 from study_app.config import Settings
@@ -32,4 +34,8 @@ def open_session(settings: Settings) -> Session:
         check_current(url)
     except RuntimeError as exc:
         raise CliError(str(exc)) from exc
+    except OperationalError as exc:  # no such file or folder, server down, wrong password
+        shown = make_url(url).render_as_string(hide_password=True)
+        raise CliError(f"Cannot open the database {shown}: {exc.orig or exc}. Check STUDY_APP_DATABASE_URL "
+                       "(or STUDY_APP_DATA_DIR) and run `study-app db upgrade` to create it.") from exc
     return make_session_factory(make_engine(url))()

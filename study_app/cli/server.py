@@ -4,11 +4,29 @@ from __future__ import annotations
 
 import argparse
 import gc
+import ipaddress
 import sqlite3
 from pathlib import Path
+from typing import Any
 
 from study_app.cli.common import CliError, Subparsers
 from study_app.config import Settings
+
+
+def proxy_options(settings: Settings) -> dict[str, Any]:
+    """uvicorn's forwarded-header options from STUDY_APP_TRUSTED_PROXIES. uvicorn by itself believes
+    X-Forwarded-For from 127.0.0.1, so anything on the server machine could pick the client address
+    the login throttle counts; here no proxy is believed unless one is configured."""
+    proxies = [p.strip() for p in settings.trusted_proxies.split(",") if p.strip()]
+    if not proxies:
+        return {"proxy_headers": False}
+    for proxy in proxies:
+        try:
+            ipaddress.ip_network(proxy, strict=False)
+        except ValueError as exc:
+            raise CliError(f"STUDY_APP_TRUSTED_PROXIES: {proxy!r} is not an IP address or network "
+                           "(e.g. 127.0.0.1 or 10.0.0.0/8).") from exc
+    return {"proxy_headers": True, "forwarded_allow_ips": proxies}
 
 
 def cmd_serve(args: argparse.Namespace, settings: Settings) -> int:
@@ -31,7 +49,9 @@ def cmd_serve(args: argparse.Namespace, settings: Settings) -> int:
     gc.collect()
     gc.freeze()
     # No WebSocket compression: on a lab LAN it only costs CPU on the command path (about 0.5 ms a command).
-    uvicorn.run(app, host=host, port=port, log_level="info", ws_per_message_deflate=False)
+    uvicorn.run(app, host=host, port=port, log_level="info", ws_per_message_deflate=False,
+                ws_max_size=settings.max_websocket_message_bytes,  # a larger message closes the socket (1009)
+                **proxy_options(settings))
     return 0
 
 
@@ -41,7 +61,12 @@ def cmd_db(args: argparse.Namespace, settings: Settings) -> int:
     url = settings.resolved_database_url()
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     if args.db_command == "upgrade":
-        migrate.upgrade(url, args.revision)
+        try:
+            migrate.upgrade(url, args.revision)
+        except migrate.MigrationRefused as exc:  # data to fix first; the message says how
+            raise CliError(str(exc)) from exc
+        if migrate.current_revision(url) == migrate.head_revision():
+            _move_legacy_recordings(settings)
         print(f"Database at migration {migrate.current_revision(url)}.")
     elif args.db_command == "downgrade":
         migrate.downgrade(url, args.revision)
@@ -50,6 +75,18 @@ def cmd_db(args: argparse.Namespace, settings: Settings) -> int:
         current = migrate.current_revision(url) or "none (empty)"
         print(f"current: {current}; code head: {migrate.head_revision()}")
     return 0
+
+
+def _move_legacy_recordings(settings: Settings) -> None:
+    """Recordings of the layout before folders were named by ids go to the new one (docs/privacy.md)."""
+    from study_app.cli.common import open_session
+    from study_app.recordings import move_legacy_recordings
+
+    with open_session(settings) as db:
+        result = move_legacy_recordings(db, settings)
+    if result.moved or result.left:
+        print(f"Recordings: {len(result.moved)} files moved to the layout by ids"
+              + (f"; {len(result.left)} left in place (see the warnings above)." if result.left else "."))
 
 
 def cmd_backup(args: argparse.Namespace, settings: Settings) -> int:

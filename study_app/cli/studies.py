@@ -1,4 +1,4 @@
-"""`study-app participant`, `demo`, `allocation`, `verify-log` and `report`."""
+"""`study-app participant`, `members`, `demo`, `allocation`, `verify-log` and `report`."""
 
 from __future__ import annotations
 
@@ -25,6 +25,36 @@ def cmd_participant(args: argparse.Namespace, settings: Settings) -> int:
     print(f"Deleted the personal data of {args.code} in {args.study!r}: "
           + ", ".join(f"{value} {name.replace('_', ' ')}" for name, value in counts.items())
           + ". The code stays as a tombstone; the event log is intact.")
+    return 0
+
+
+def cmd_members(args: argparse.Namespace, settings: Settings) -> int:
+    """List a study's members, or add, re-role or remove one (audited with actor "cli": whoever has a
+    shell on the server manages every study, as an admin does)."""
+    from study_app.studies import membership, service
+
+    if args.role and not (args.add or args.set_role):
+        raise CliError("--role goes with --add USER or --set-role USER.")
+    with open_session(settings) as db:
+        try:
+            study = service.get_study(db, slug=args.study)
+            if args.add:
+                if not args.role:
+                    raise CliError(f"Give the role of {args.add}: --role owner, experimenter or analyst.")
+                membership.add_member(db, study=study, username=args.add, role=args.role, actor=None)
+            elif args.set_role:
+                if not args.role:
+                    raise CliError(f"Give the new role of {args.set_role}: --role owner, experimenter or analyst.")
+                membership.set_member_role(db, study=study, username=args.set_role, role=args.role, actor=None)
+            elif args.remove:
+                membership.remove_member(db, study=study, username=args.remove, actor=None)
+        except ValueError as exc:  # unknown study or account, not a member, the last owner, a bad role
+            raise CliError(str(exc)) from exc
+        members = membership.members_of(db, study=study)
+        if not members:
+            print(f"{study.slug}: no members (admins only).")
+        for member in members:
+            print(f"{member.experimenter.username}\t{member.role}")
     return 0
 
 
@@ -95,6 +125,15 @@ def register(sub: Subparsers) -> None:
     delete.add_argument("code", help="participant code")
     delete.add_argument("--yes", action="store_true", help="really delete (it cannot be undone)")
     participant.set_defaults(func=cmd_participant)
+
+    members = sub.add_parser("members", help="list or change a study's members (owner, experimenter, analyst)")
+    members.add_argument("study", help="study slug")
+    change = members.add_mutually_exclusive_group()
+    change.add_argument("--add", metavar="USER", help="make an account a member (with --role)")
+    change.add_argument("--set-role", metavar="USER", help="change a member's role (with --role)")
+    change.add_argument("--remove", metavar="USER", help="remove a member (never the last owner)")
+    members.add_argument("--role", help="owner, experimenter or analyst")
+    members.set_defaults(func=cmd_members)
 
     demo = sub.add_parser("demo", help="create the demo study from the paper preset")
     demo.add_argument("--first-run", action="store_true", help="also create the first admin if there is none")

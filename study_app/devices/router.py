@@ -6,53 +6,106 @@
 Both redirect back (`back`, a /studies/ path, else the participant's page) with `?<kind>_paired=1`
 or `?<kind>_error=<message>`. The tablet's pairing lives on the questionnaire console page (which
 renders its errors) and calls the same `service.pair_to_participant`.
+
+Every route that takes a pairing code depends on `PairingClaimsAllowed` (429 with Retry-After for a
+client address that typed too many wrong codes) and passes `**claim_limits(request)` to
+`pair_to_participant` so a wrong code counts. Device pages get their pairing from `page_device`,
+which caps the waiting codes of one client address (devices.limits.PairingGuard).
 """
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 from urllib.parse import quote
 
-from fastapi import APIRouter, Form
+from fastapi import APIRouter, Depends, Form, HTTPException, Request
 from fastapi.responses import RedirectResponse, Response
+from sqlalchemy.orm import Session
 
 from study_app.auth.dependencies import CsrfChecked, StudyWriter
 from study_app.db import DbSession
 from study_app.devices import service
 from study_app.devices.exceptions import PairingError
+from study_app.devices.limits import PairingGuard, PairingRateLimited
+from study_app.devices.models import DevicePairing
+from study_app.inputs import PathName
 from study_app.studies import service as studies
+from study_app.studies.dependencies import StudyEditor  # the study's owners, experimenters, admins
 
 router = APIRouter()
 
 
+def client_address(request: Request) -> str:
+    return request.client.host if request.client else "unknown"
+
+
+def pairing_guard(request: Request) -> PairingGuard:
+    guard: PairingGuard = request.app.state.pairing_guard
+    return guard
+
+
+def _too_many(exc: PairingRateLimited) -> HTTPException:
+    return HTTPException(429, str(exc), headers={"Retry-After": str(exc.retry_after_s)})
+
+
+def check_pairing_claims(request: Request) -> None:
+    """Refuse (429) a pairing attempt from a client address that typed too many wrong codes lately."""
+    try:
+        pairing_guard(request).check_claim(client_address(request))
+    except PairingRateLimited as exc:
+        raise _too_many(exc) from exc
+
+
+PairingClaimsAllowed = Depends(check_pairing_claims)
+
+
+def claim_limits(request: Request) -> dict[str, Any]:
+    """The keyword arguments that make service.pair_to_participant count a wrong code."""
+    return {"guard": pairing_guard(request), "client": client_address(request)}
+
+
+def page_device(request: Request, db: Session, *, kind: str, cookie: str) -> tuple[DevicePairing, str | None]:
+    """service.device_for_page for a device page's request: the pairing of its cookie, else a new one
+    within the client address's cap of waiting codes (429 with Retry-After past it)."""
+    try:
+        return service.device_for_page(
+            db, request.cookies.get(cookie), kind=kind, ttl_s=request.app.state.settings.pairing_code_ttl_s,
+            guard=pairing_guard(request), client=client_address(request),
+        )
+    except PairingRateLimited as exc:
+        db.rollback()
+        raise _too_many(exc) from exc
+
+
 def _pair_and_redirect(
-    db: DbSession, user: StudyWriter, *, kind: str, slug: str, code: str, pairing_code: str, back: str
+    request: Request, db: DbSession, user: StudyWriter, *, kind: str, slug: str, code: str, pairing_code: str,
+    back: str,
 ) -> Response:
     study = studies.get_study(db, slug=slug)
     participant = studies.get_participant(db, study=study, code=code)
     target = back if back.startswith("/studies/") else f"/studies/{slug}/participants/{code}"
     try:
         service.pair_to_participant(db, kind=kind, code=pairing_code, study=study, participant=participant,
-                                    actor=user.username, experimenter_id=user.id)
+                                    actor=user.username, experimenter_id=user.id, **claim_limits(request))
     except PairingError as exc:
         db.rollback()
         return RedirectResponse(f"{target}?{kind}_error={quote(str(exc)[:300])}", status_code=303)
     return RedirectResponse(f"{target}?{kind}_paired=1", status_code=303)
 
 
-@router.post("/studies/{slug}/participants/{code}/remote", dependencies=[CsrfChecked])
+@router.post("/studies/{slug}/participants/{code}/remote", dependencies=[CsrfChecked, PairingClaimsAllowed])
 def pair_remote(
-    db: DbSession, user: StudyWriter, slug: str, code: str,
+    request: Request, db: DbSession, user: StudyEditor, slug: PathName, code: PathName,
     pairing_code: Annotated[str, Form()], back: Annotated[str, Form()] = "",
 ) -> Response:
     """Pair the remote-controller page that shows `pairing_code` to this participant."""
-    return _pair_and_redirect(db, user, kind="remote", slug=slug, code=code, pairing_code=pairing_code, back=back)
+    return _pair_and_redirect(request, db, user, kind="remote", slug=slug, code=code, pairing_code=pairing_code, back=back)
 
 
-@router.post("/studies/{slug}/participants/{code}/camera", dependencies=[CsrfChecked])
+@router.post("/studies/{slug}/participants/{code}/camera", dependencies=[CsrfChecked, PairingClaimsAllowed])
 def pair_camera(
-    db: DbSession, user: StudyWriter, slug: str, code: str,
+    request: Request, db: DbSession, user: StudyEditor, slug: PathName, code: PathName,
     pairing_code: Annotated[str, Form()], back: Annotated[str, Form()] = "",
 ) -> Response:
     """Pair the camera page that shows `pairing_code` to this participant."""
-    return _pair_and_redirect(db, user, kind="camera", slug=slug, code=code, pairing_code=pairing_code, back=back)
+    return _pair_and_redirect(request, db, user, kind="camera", slug=slug, code=code, pairing_code=pairing_code, back=back)

@@ -40,6 +40,7 @@ from sqlalchemy.orm import Session
 from study_app.audit import record_audit
 from study_app.clock import utcnow
 from study_app.devices.exceptions import DeviceNotPaired, PairingCodeInvalid, PairingError
+from study_app.devices.limits import PairingGuard
 from study_app.devices.models import DevicePairing
 from study_app.events.log import append_event
 
@@ -67,6 +68,9 @@ __all__ = [
 DEVICE_KINDS = ("tablet", "remote", "camera")
 CODE_DIGITS = 6
 _MAX_CODE_ATTEMPTS = 50
+# Never-paired rows go this long after their code expired (purge_stale, on every new pairing and
+# periodically while the app runs: devices.limits.purging_expired_pairings).
+PURGE_GRACE_S = 60
 PARTICIPANT_DELETED = "deleted"  # the status studies.service.DELETED gives a deleted participant
 
 
@@ -199,15 +203,24 @@ def pair_device(
     return pairing
 
 
-def device_for_page(db: Session, token: str | None, *, kind: str, ttl_s: int) -> tuple[DevicePairing, str | None]:
+def device_for_page(
+    db: Session, token: str | None, *, kind: str, ttl_s: int, guard: PairingGuard | None = None, client: str = ""
+) -> tuple[DevicePairing, str | None]:
     """The device behind a device page's cookie: a new pairing when it has none (with its new token to
-    set; stale never-paired rows are purged first), an expired code renewed. Commits."""
+    set; expired never-paired rows are purged first), an expired code renewed. Commits.
+
+    With a `guard`, a new pairing counts against the client address's cap of waiting codes
+    (PairingRateLimited past it); reusing the cookie's pairing never counts."""
     device = resolve_token(db, token, kind=kind)
     new_token = None
     if device is None:
         purge_stale(db)
+        if guard is not None:
+            guard.check_new_code(db, client)
         created = create_pairing(db, kind=kind, ttl_s=ttl_s)
         device, new_token = created.pairing, created.token
+        if guard is not None:
+            guard.code_created(client, device.id, ttl_s)
     elif device.paired_at is None and device.code_expires_at <= utcnow():
         renew_code(db, device, ttl_s=ttl_s)
     db.commit()
@@ -223,20 +236,31 @@ def pair_to_participant(
     participant: Participant,
     actor: str,
     experimenter_id: int | None = None,
+    guard: PairingGuard | None = None,
+    client: str = "",
 ) -> DevicePairing:
     """The console's pairing of a device of any kind to a participant: pair it (another live device
     of this kind paired to them is revoked), audit `<kind>.pair`, append one `device.paired` event
     (payload: kind, device_id) and commit.
 
     Refused for an excluded participant, and so for a deleted one: no device is paired to record
-    anything more. On an error nothing is committed; the caller rolls back.
+    anything more. With a `guard`, a client address that typed too many wrong codes lately is refused
+    (PairingRateLimited) and a wrong code counts against it. On an error nothing is committed; the
+    caller rolls back.
     """
+    if guard is not None:
+        guard.check_claim(client)
     if participant.excluded:
         state = "deleted (consent withdrawn)" if participant.status == PARTICIPANT_DELETED else "excluded"
         raise PairingError(f"Participant {participant.code} is {state}; pair no {kind} to them.")
-    device = pair_device(
-        db, code=code, kind=kind, study=study, participant=participant, label=f"{kind} of {participant.code}"
-    )
+    try:
+        device = pair_device(
+            db, code=code, kind=kind, study=study, participant=participant, label=f"{kind} of {participant.code}"
+        )
+    except PairingCodeInvalid:
+        if guard is not None:
+            guard.claim_failed(client)
+        raise
     _record(db, device, "pair", "device.paired", study=study, participant=participant, actor=actor,
             experimenter_id=experimenter_id)
     return device
@@ -311,9 +335,12 @@ def require_paired(
     return pairing
 
 
-def purge_stale(db: Session, *, older_than_s: int = 24 * 3600) -> int:
+def purge_stale(db: Session, *, older_than_s: int = PURGE_GRACE_S) -> int:
     """Delete pairings never paired whose code expired over `older_than_s` ago (pages opened and
-    left); each visit of a new device page adds a row, so this keeps the table small. Returns the count."""
+    left); each visit of a new device page adds a row, so this keeps the table small. Returns the count.
+
+    An expired code can never be claimed; the short grace only keeps the row (the page's token) long
+    enough for a page still open to have its code renewed (the tablet asks one second after expiry)."""
     cutoff = utcnow() - timedelta(seconds=older_than_s)
     result = db.execute(
         delete(DevicePairing).where(DevicePairing.paired_at.is_(None), DevicePairing.code_expires_at < cutoff)

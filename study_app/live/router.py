@@ -17,17 +17,25 @@ from starlette.websockets import WebSocketDisconnect
 
 from study_app import recordings
 from study_app.auth.dependencies import (
-    Admin,
     CsrfChecked,
     CurrentExperimenter,
-    StudyWriter,
     WebSocketUser,
+    accept_console_socket,
     same_origin,
 )
 from study_app.db import DbSession
 from study_app.devices import service as pairing
+from study_app.devices.router import page_device
+from study_app.inputs import DbId, DbIndex
 from study_app.live.manager import LiveManager
-from study_app.studies.dependencies import CurrentParticipant, CurrentStudy
+from study_app.studies.dependencies import (
+    BlockAccess,
+    BlockEditor,
+    CurrentParticipant,
+    CurrentStudy,
+    StudyEditor,
+    socket_block_access,
+)
 from study_app.studies.models import Participant, Study
 from study_app.templating import render
 from study_app.wizard.exceptions import WizardError
@@ -51,12 +59,12 @@ class CameraStart(BaseModel):
 
 
 @router.get("/api/live/blocks/{block_id}")
-def live_status(request: Request, user: CurrentExperimenter, block_id: int) -> Response:
+def live_status(request: Request, user: CurrentExperimenter, access: BlockAccess, block_id: DbId) -> Response:
     return JSONResponse(_live(request).status(block_id))
 
 
 @router.post("/api/live/blocks/{block_id}/camera", dependencies=[CsrfChecked])
-async def start_camera(request: Request, user: StudyWriter, block_id: int, body: CameraStart) -> Response:
+async def start_camera(request: Request, user: BlockEditor, block_id: DbId, body: CameraStart) -> Response:
     manager = _live(request)
     try:
         await run_in_threadpool(_refuse_excluded, request, block_id)
@@ -77,16 +85,19 @@ def _refuse_excluded(request: Request, block_id: int) -> None:
 
 
 @router.post("/api/live/blocks/{block_id}/camera/stop", dependencies=[CsrfChecked])
-async def stop_camera(request: Request, user: StudyWriter, block_id: int) -> Response:
+async def stop_camera(request: Request, user: BlockEditor, block_id: DbId) -> Response:
     manager = _live(request)
     await manager.stop(block_id, actor=user.username)
     return JSONResponse(manager.status(block_id))
 
 
 @router.websocket("/ws/live/blocks/{block_id}")
-async def preview_socket(websocket: WebSocket, user: WebSocketUser, block_id: int) -> None:
+async def preview_socket(websocket: WebSocket, user: WebSocketUser, block_id: DbId) -> None:
     """The console's camera view: JSON messages `status` and `frame` (JPEG as base64, pose landmarks)."""
-    await websocket.accept()
+    if await run_in_threadpool(socket_block_access, websocket, user, block_id) is None:
+        await websocket.close(code=4404, reason="no such block")  # unknown, or not the user's study
+        return
+    await accept_console_socket(websocket)
     manager = _live(websocket)
     async with manager.watch(block_id) as viewer:
         import asyncio
@@ -124,9 +135,7 @@ def _camera_device(db: Session, token: str | None) -> Any:
 def camera_page(request: Request, db: DbSession) -> Response:
     """The page on the laptop or phone facing the participant: a pairing code, then the camera."""
     settings = request.app.state.settings
-    device, new_token = pairing.device_for_page(
-        db, request.cookies.get(CAMERA_COOKIE), kind="camera", ttl_s=settings.pairing_code_ttl_s
-    )
+    device, new_token = page_device(request, db, kind="camera", cookie=CAMERA_COOKIE)
     response = render(request, "live/camera.html", device=device, fps=settings.camera_fps)
     if new_token is not None:
         response.set_cookie(CAMERA_COOKIE, new_token, httponly=True, samesite="strict",
@@ -187,14 +196,14 @@ async def camera_socket(websocket: WebSocket) -> None:
 def recordings_page(request: Request, user: CurrentExperimenter, study: CurrentStudy,
                     participant: CurrentParticipant) -> Response:
     settings = request.app.state.settings
-    stems = recordings.list_recordings(settings, study_slug=study.slug, participant_code=participant.code)
+    stems = recordings.list_recordings(settings, study_id=study.id, participant_id=participant.id)
     items = [{"name": s.name, **json.loads(s.with_suffix(".json").read_text())} for s in stems]
     return render(request, "live/recordings.html", study=study, participant=participant, recordings=items)
 
 
 def _recording_stem(request: Request, study: Study, participant: Participant, name: str) -> Any:
     settings = request.app.state.settings
-    for stem in recordings.list_recordings(settings, study_slug=study.slug, participant_code=participant.code):
+    for stem in recordings.list_recordings(settings, study_id=study.id, participant_id=participant.id):
         if stem.name == name:
             return stem
     raise HTTPException(404, f"No recording {name!r} for {participant.code}.")
@@ -223,7 +232,7 @@ async def recording_data(request: Request, db: DbSession, user: CurrentExperimen
 
 @router.get("/api/live/recordings/{slug}/{code}/{name}/frames/{index}")
 async def recording_frame(request: Request, user: CurrentExperimenter, study: CurrentStudy,
-                          participant: CurrentParticipant, name: str, index: int) -> Response:
+                          participant: CurrentParticipant, name: str, index: DbIndex) -> Response:
     """One recorded frame as JPEG (the AVI is Motion-JPEG, which browsers do not play)."""
     stem = _recording_stem(request, study, participant, name)
 
@@ -252,9 +261,10 @@ def recording_video(request: Request, user: CurrentExperimenter, study: CurrentS
 
 
 @router.post("/studies/{slug}/participants/{code}/recordings/delete", dependencies=[CsrfChecked])
-def delete_recordings(request: Request, db: DbSession, user: Admin, study: CurrentStudy,
+def delete_recordings(request: Request, db: DbSession, user: StudyEditor, study: CurrentStudy,
                       participant: CurrentParticipant) -> Response:
-    """Admins only: delete every recording of the participant (audited)."""
+    """Admins and the study's owners and experimenters, as for deleting the participant: delete every
+    recording of the participant (audited)."""
     manager = _live(request)
     for block in participant.blocks:  # a recording being written would come back
         if block.id in manager.sessions:

@@ -24,12 +24,21 @@ from fastapi.responses import JSONResponse, RedirectResponse, Response
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
-from study_app.auth.dependencies import CsrfChecked, CurrentExperimenter, StudyWriter, websocket_user
+from study_app.auth.dependencies import (
+    CsrfChecked,
+    CurrentExperimenter,
+    StudyWriter,
+    accept_console_socket,
+    websocket_user,
+)
+from study_app.auth.models import Experimenter
 from study_app.config import Settings
 from study_app.db import DbSession
 from study_app.devices import service as pairing_service
 from study_app.devices.exceptions import DeviceError, DeviceNotPaired
-from study_app.devices.models import DevicePairing
+from study_app.devices.router import PairingClaimsAllowed, claim_limits, page_device
+from study_app.events.batch_writer import BatchWriter
+from study_app.inputs import DbId, DbIdForm, clip
 from study_app.questionnaire import service
 from study_app.questionnaire.exceptions import (
     AnswerInvalid,
@@ -41,8 +50,9 @@ from study_app.questionnaire.exceptions import (
 from study_app.questionnaire.library import get_instrument
 from study_app.questionnaire.push import console_hub_of, hub_of
 from study_app.questionnaire.schemas import AnswerIn, SubmitIn
+from study_app.studies import membership
 from study_app.studies import service as studies
-from study_app.studies.dependencies import CurrentParticipant, CurrentStudy
+from study_app.studies.dependencies import CurrentParticipant, CurrentStudy, StudyEditor
 from study_app.studies.models import Participant, Study
 from study_app.templating import render, templates
 
@@ -80,9 +90,7 @@ def _set_token_cookie(request: Request, response: Response, token: str) -> None:
 @router.get("/t")
 def tablet_page(request: Request, db: DbSession, layout: str | None = None) -> Response:
     settings = _settings(request)
-    device, new_token = pairing_service.device_for_page(
-        db, request.cookies.get(TABLET_COOKIE), kind=service.TABLET, ttl_s=settings.pairing_code_ttl_s
-    )
+    device, new_token = page_device(request, db, kind=service.TABLET, cookie=TABLET_COOKIE)
     state = service.tablet_state(db, device=device, ttl_s=settings.pairing_code_ttl_s)
     if layout not in ("list", "paged"):
         layout = settings.tablet_layout
@@ -107,7 +115,7 @@ def tablet_page(request: Request, db: DbSession, layout: str | None = None) -> R
 
 def _tablet_error(exc: Exception) -> JSONResponse:
     if isinstance(exc, AnswerInvalid):
-        return JSONResponse({"detail": str(exc), "item": exc.item_key, "reason": exc.reason}, status_code=422)
+        return JSONResponse({"detail": str(exc), "item": clip(exc.item_key), "reason": exc.reason}, status_code=422)
     if isinstance(exc, SubmissionMissingAnswers):
         return JSONResponse({"detail": str(exc), "missing": exc.missing}, status_code=422)
     if isinstance(exc, DeviceNotPaired):
@@ -117,10 +125,6 @@ def _tablet_error(exc: Exception) -> JSONResponse:
     if isinstance(exc, ResponseClosed):
         return JSONResponse({"detail": str(exc)}, status_code=409)
     return JSONResponse({"detail": str(exc)}, status_code=400)
-
-
-def _paired_device(request: Request, db: Session) -> DevicePairing:
-    return pairing_service.require_paired(db, request.cookies.get(TABLET_COOKIE), kind=service.TABLET)
 
 
 @router.get("/api/tablet/state")
@@ -134,38 +138,57 @@ def tablet_state(request: Request, db: DbSession) -> Response:
     return JSONResponse(state, headers={"Cache-Control": "no-store"})
 
 
-@router.put("/api/tablet/responses/{response_id}/answers/{item_key}")
-def put_answer(request: Request, db: DbSession, response_id: int, item_key: str, body: AnswerIn) -> Response:
-    try:
-        device = _paired_device(request, db)
-        answer = service.record_answer(
-            db, device=device, response_id=response_id, item_key=item_key, given=body
+def answer_writer_of(app: Any) -> BatchWriter:
+    """The one thread that stores the tablets' answers and submissions, created on first use."""
+    writer: BatchWriter | None = getattr(app.state, "tablet_writer", None)
+    if writer is None:
+        writer = app.state.tablet_writer = BatchWriter(
+            app.state.session_factory, name="tablet-writer", refusals=(QuestionnaireError, DeviceError, AnswerInvalid)
         )
+    return writer
+
+
+# The two tablet writes are async endpoints handing their database work to the batching writer:
+# no request thread, no pooled connection and no commit of its own per answer (see batch_writer).
+@router.put("/api/tablet/responses/{response_id}/answers/{item_key}")
+async def put_answer(request: Request, response_id: DbId, item_key: str, body: AnswerIn) -> Response:
+    token = request.cookies.get(TABLET_COOKIE)
+
+    def work(db: Session) -> tuple[int | None, dict[str, Any]]:
+        with db.no_autoflush:  # the batch's answers are flushed together, at its commit
+            device = pairing_service.require_paired(db, token, kind=service.TABLET)
+        answer = service.store_answer(db, device=device, response_id=response_id, item_key=item_key, given=body)
+        return device.participant_id, {"item": answer.item_key, "rev": answer.change_count + 1,
+                                       "value": answer.value["v"]}
+
+    try:
+        participant_id, reply = await answer_writer_of(request.app).run(work)
     except (QuestionnaireError, DeviceError, AnswerInvalid) as exc:  # AnswerInvalid is neither
-        db.rollback()
         return _tablet_error(exc)
-    console_hub_of(request.app).notify(device.participant_id or 0, "answer")
-    return JSONResponse({"item": answer.item_key, "rev": answer.change_count + 1, "value": answer.value["v"]})
+    console_hub_of(request.app).notify(participant_id or 0, "answer")
+    return JSONResponse(reply)
 
 
 @router.post("/api/tablet/responses/{response_id}/submit")
-def submit(request: Request, db: DbSession, response_id: int, body: SubmitIn) -> Response:
-    try:
-        device = _paired_device(request, db)
+async def submit(request: Request, response_id: DbId, body: SubmitIn) -> Response:
+    token = request.cookies.get(TABLET_COOKIE)
+
+    def work(db: Session) -> tuple[int | None, dict[str, Any]]:
+        device = pairing_service.require_paired(db, token, kind=service.TABLET)
         result = service.submit_response(
             db, device=device, response_id=response_id, submission_id=body.submission_id, answers=body.answers
         )
+        return device.participant_id, {"status": result.response.status,
+                                       "submission_id": result.response.submission_id,
+                                       "first_time": result.first_time}
+
+    try:
+        # alone: submit_response commits (and retries) by itself
+        participant_id, reply = await answer_writer_of(request.app).run(work, alone=True)
     except (QuestionnaireError, DeviceError, AnswerInvalid) as exc:
-        db.rollback()
         return _tablet_error(exc)
-    console_hub_of(request.app).notify(device.participant_id or 0, "submitted")
-    return JSONResponse(
-        {
-            "status": result.response.status,
-            "submission_id": result.response.submission_id,
-            "first_time": result.first_time,
-        }
-    )
+    console_hub_of(request.app).notify(participant_id or 0, "submitted")
+    return JSONResponse(reply)
 
 
 def _device_for_socket(websocket: WebSocket) -> tuple[int, int | None] | None:
@@ -199,11 +222,17 @@ async def tablet_socket(websocket: WebSocket) -> None:
 
 
 def _watcher_participant(websocket: WebSocket, slug: str, code: str) -> int | None:
-    """The participant a logged-in console page may watch (any role may read), else None."""
+    """The participant a logged-in console page may watch (any member of the study may read), else
+    None (also for a study the user is not a member of: closed as if unknown)."""
     with websocket.app.state.session_factory() as db:
-        if websocket_user(websocket, db, csrf=None) is None:  # it only receives nudges: no CSRF token
+        user = websocket_user(websocket, db)
+        if user is None:
             return None
-        return studies.find_participant_id(db, slug=slug, code=code)
+        participant_id = studies.find_participant_id(db, slug=slug, code=code)
+        participant = db.get(Participant, participant_id) if participant_id is not None else None
+        if participant is None or membership.access_of(db, study=participant.study, user=user) is None:
+            return None
+        return participant_id
 
 
 @router.websocket("/studies/{slug}/participants/{code}/questionnaires/ws")
@@ -214,7 +243,7 @@ async def console_watch_socket(websocket: WebSocket, slug: str, code: str) -> No
     if participant_id is None:
         await websocket.close(code=4403, reason="log in to the console first")
         return
-    await websocket.accept()
+    await accept_console_socket(websocket)
     watchers = console_hub_of(websocket.app)
     watchers.add(participant_id, websocket)
     try:
@@ -290,11 +319,11 @@ def console_page(
     return _console_page(request, db, study, participant)
 
 
-@router.post("/studies/{slug}/participants/{code}/tablet", dependencies=[CsrfChecked])
+@router.post("/studies/{slug}/participants/{code}/tablet", dependencies=[CsrfChecked, PairingClaimsAllowed])
 def pair(
     request: Request,
     db: DbSession,
-    user: StudyWriter,
+    user: StudyEditor,
     study: CurrentStudy,
     participant: CurrentParticipant,
     pairing_code: Annotated[str, Form()] = "",
@@ -308,6 +337,7 @@ def pair(
             participant=participant,
             actor=user.username,
             experimenter_id=user.id,
+            **claim_limits(request),
         )
     except DeviceError as exc:
         db.rollback()
@@ -320,7 +350,7 @@ def pair(
 
 
 @router.post("/studies/{slug}/participants/{code}/tablet/unpair", dependencies=[CsrfChecked])
-def unpair(request: Request, db: DbSession, user: StudyWriter, study: CurrentStudy,
+def unpair(request: Request, db: DbSession, user: StudyEditor, study: CurrentStudy,
            participant: CurrentParticipant) -> Response:
     device = pairing_service.unpair_participant(
         db, kind=service.TABLET, study=study, participant=participant, actor=user.username,
@@ -336,7 +366,7 @@ def unpair(request: Request, db: DbSession, user: StudyWriter, study: CurrentStu
 def open_questionnaire(
     request: Request,
     db: DbSession,
-    user: StudyWriter,
+    user: StudyEditor,
     study: CurrentStudy,
     participant: CurrentParticipant,
     moment: Annotated[str, Form()],
@@ -375,18 +405,25 @@ def open_questionnaire(
 
 @router.get("/pair")
 def pair_page(request: Request, db: DbSession, user: CurrentExperimenter, code: str = "") -> Response:
-    return render(request, "questionnaire/pair.html", code=code, candidates=studies.pairable_participants(db))
+    return render(request, "questionnaire/pair.html", code=code, candidates=_pairable(db, user))
 
 
-@router.post("/pair", dependencies=[CsrfChecked])
+def _pairable(db: Session, user: Experimenter) -> list[Participant]:
+    """The participants this user may pair a tablet to: those of the studies they may change."""
+    return studies.pairable_participants(db, study_ids=membership.visible_study_ids(db, user=user, changeable=True))
+
+
+@router.post("/pair", dependencies=[CsrfChecked, PairingClaimsAllowed])
 def pair_from_qr(
     request: Request,
     db: DbSession,
     user: StudyWriter,
     code: Annotated[str, Form()] = "",
-    participant_id: Annotated[int, Form()] = 0,
+    participant_id: DbIdForm = 0,
 ) -> Response:
     participant = db.get(Participant, participant_id)
+    if participant is not None and participant not in _pairable(db, user):
+        participant = None  # another group's study (or one the user only reads): as if unknown
     if participant is None:
         return render(
             request,
@@ -394,14 +431,14 @@ def pair_from_qr(
             status_code=400,
             error="Choose the participant to pair the tablet to.",
             code=code,
-            candidates=studies.pairable_participants(db),
+            candidates=_pairable(db, user),
         )
     study = studies.get_study(db, slug=participant.study.slug)
     participant = studies.get_participant(db, study=study, code=participant.code)
     try:
         device = pairing_service.pair_to_participant(
             db, kind=service.TABLET, code=code, study=study, participant=participant, actor=user.username,
-            experimenter_id=user.id,
+            experimenter_id=user.id, **claim_limits(request),
         )
     except DeviceError as exc:
         db.rollback()
@@ -411,7 +448,7 @@ def pair_from_qr(
             status_code=400,
             error=str(exc),
             code=code,
-            candidates=studies.pairable_participants(db),
+            candidates=_pairable(db, user),
         )
     hub_of(request.app).notify(device.id, "paired")
     request.session["tablet_notice"] = (

@@ -3,9 +3,10 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import ForeignKey, Index, String, Text, UniqueConstraint, text
+from sqlalchemy import ForeignKey, Index, String, Text, UniqueConstraint, func, text
 from sqlalchemy.orm import Mapped, mapped_column, relationship
 
+from study_app.auth.models import Experimenter
 from study_app.clock import utcnow
 from study_app.db import Base
 
@@ -34,6 +35,32 @@ class Study(Base):
     participants: Mapped[list[Participant]] = relationship(
         back_populates="study", order_by="Participant.id", cascade="all, delete-orphan"
     )
+    members: Mapped[list[StudyMember]] = relationship(
+        back_populates="study", order_by="StudyMember.id", cascade="all, delete-orphan"
+    )
+
+
+# A member's role in one study (docs/privacy.md, "Who may do what"): owner changes the study and
+# manages its members, experimenter changes it, analyst reads and exports.
+STUDY_ROLES = ("owner", "experimenter", "analyst")
+
+
+class StudyMember(Base):
+    """One experimenter account's role in one study. Admins need no row: they reach every study."""
+
+    __tablename__ = "study_member"
+    __table_args__ = (UniqueConstraint("study_id", "experimenter_id"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    study_id: Mapped[int] = mapped_column(ForeignKey("study.id", ondelete="CASCADE"))
+    experimenter_id: Mapped[int] = mapped_column(ForeignKey("experimenter.id", ondelete="CASCADE"), index=True)
+    role: Mapped[str] = mapped_column(String(16))  # owner | experimenter | analyst
+    added_at: Mapped[datetime] = mapped_column(default=utcnow)
+    # Who added them; None for the creators the 0004 migration made owners.
+    added_by_id: Mapped[int | None] = mapped_column(ForeignKey("experimenter.id", ondelete="SET NULL"))
+
+    study: Mapped[Study] = relationship(back_populates="members")
+    experimenter: Mapped[Experimenter] = relationship(foreign_keys=[experimenter_id])
 
 
 class Condition(Base):
@@ -70,6 +97,12 @@ class Participant(Base):
     blocks: Mapped[list[Block]] = relationship(
         back_populates="participant", order_by="Block.period", cascade="all, delete-orphan"
     )
+
+
+# Codes ignore case (`p01` is `P01`, stored upper case: studies.schemas.canonical_participant_code), and
+# the database keeps that too, whoever writes the row. The plain (study_id, code) constraint above is
+# older (revision 0001) and implied by this one.
+Index("uq_participant_study_id_upper_code", Participant.study_id, func.upper(Participant.code), unique=True)
 
 
 class Block(Base):

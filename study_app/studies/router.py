@@ -1,15 +1,24 @@
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Annotated
 
 from fastapi import APIRouter, Form, Request, UploadFile
 from fastapi.responses import RedirectResponse, Response
 
-from study_app.auth.dependencies import Admin, CsrfChecked, CurrentExperimenter, StudyWriter
+from study_app.auth.dependencies import CsrfChecked, CurrentExperimenter, StudyWriter
+from study_app.auth.models import Experimenter
 from study_app.db import DbSession
-from study_app.studies import service
-from study_app.studies.dependencies import CurrentParticipant, CurrentStudy
-from study_app.studies.exceptions import ParticipantBusy, StudyError
+from study_app.studies import membership, service
+from study_app.studies.dependencies import (
+    CurrentParticipant,
+    CurrentStudy,
+    StudyEditor,
+    StudyManager,
+)
+from study_app.studies.exceptions import ParticipantBusy, StudyConflict, StudyError
+from study_app.studies.models import STUDY_ROLES, Study
+from study_app.studies.schemas import canonical_participant_code
 from study_app.templating import render
 
 router = APIRouter()
@@ -24,19 +33,27 @@ def home() -> Response:
 @router.get("/studies")
 def studies_page(request: Request, db: DbSession, user: CurrentExperimenter) -> Response:
     return render(
-        request, "studies/list.html", studies=service.list_studies(db), presets=service.list_presets()
+        request, "studies/list.html", studies=membership.visible_studies(db, user=user),
+        presets=service.list_presets(), notice=request.session.pop("studies_notice", None),
     )
 
 
-def _studies_page_with_error(request: Request, db: DbSession, message: str) -> Response:
+def _studies_page_with_error(request: Request, db: DbSession, user: Experimenter, message: str) -> Response:
     return render(
         request,
         "studies/list.html",
         status_code=400,
         error=message,
-        studies=service.list_studies(db),
+        studies=membership.visible_studies(db, user=user),
         presets=service.list_presets(),
     )
+
+
+def _study_page(request: Request, db: DbSession, study: Study, *, status_code: int = 200,
+                error: str | None = None, notice: str | None = None) -> Response:
+    return render(request, "studies/detail.html", status_code=status_code, error=error, notice=notice,
+                  study=study, balance=service.order_balance(study),
+                  members=membership.members_of(db, study=study), study_roles=STUDY_ROLES)
 
 
 @router.post("/studies", dependencies=[CsrfChecked])
@@ -54,7 +71,7 @@ def create_from_preset(
         design = type(design).model_validate({**design.model_dump(), **overrides})
         study = service.create_study(db, design=design, actor=user.username, experimenter_id=user.id)
     except ValueError as exc:  # StudyError, YamlError and pydantic's ValidationError are ValueErrors
-        return _studies_page_with_error(request, db, str(exc))
+        return _studies_page_with_error(request, db, user, str(exc))
     return RedirectResponse(f"/studies/{study.slug}", status_code=303)
 
 
@@ -65,30 +82,29 @@ async def create_from_yaml(
     raw = await design.read(MAX_DESIGN_BYTES + 1)
     if len(raw) > MAX_DESIGN_BYTES:
         return _studies_page_with_error(
-            request, db, f"{design.filename}: larger than 256 KiB; is it a design?"
+            request, db, user, f"{design.filename}: larger than 256 KiB; is it a design?"
         )
     try:
         text = raw.decode("utf-8")
         parsed = service.parse_design(text, filename=design.filename or "upload.yaml")
         study = service.create_study(db, design=parsed, actor=user.username, experimenter_id=user.id)
     except UnicodeDecodeError:
-        return _studies_page_with_error(request, db, f"{design.filename}: not UTF-8 text.")
+        return _studies_page_with_error(request, db, user, f"{design.filename}: not UTF-8 text.")
     except ValueError as exc:
-        return _studies_page_with_error(request, db, str(exc))
+        return _studies_page_with_error(request, db, user, str(exc))
     return RedirectResponse(f"/studies/{study.slug}", status_code=303)
 
 
 @router.get("/studies/{slug}")
-def study_page(request: Request, user: CurrentExperimenter, study: CurrentStudy) -> Response:
-    return render(request, "studies/detail.html", study=study, balance=service.order_balance(study),
-                  notice=request.session.pop("study_notice", None))
+def study_page(request: Request, db: DbSession, user: CurrentExperimenter, study: CurrentStudy) -> Response:
+    return _study_page(request, db, study, notice=request.session.pop("study_notice", None))
 
 
 @router.post("/studies/{slug}/participants", dependencies=[CsrfChecked])
 def register(
     request: Request,
     db: DbSession,
-    user: StudyWriter,
+    user: StudyEditor,
     study: CurrentStudy,
     code: Annotated[str, Form()] = "",
     age: Annotated[str, Form()] = "",
@@ -107,14 +123,7 @@ def register(
     except StudyError as exc:
         db.rollback()
         study = service.get_study(db, slug=slug)
-        return render(
-            request,
-            "studies/detail.html",
-            status_code=400,
-            error=str(exc),
-            study=study,
-            balance=service.order_balance(study),
-        )
+        return _study_page(request, db, study, status_code=400, error=str(exc))
     return RedirectResponse(f"/studies/{slug}", status_code=303)
 
 
@@ -129,7 +138,7 @@ def participant_page(
 def exclude(
     request: Request,
     db: DbSession,
-    user: StudyWriter,
+    user: StudyEditor,
     study: CurrentStudy,
     participant: CurrentParticipant,
     reason: Annotated[str, Form()] = "",
@@ -154,16 +163,17 @@ def exclude(
 def delete_participant(
     request: Request,
     db: DbSession,
-    user: Admin,
+    user: StudyEditor,
     study: CurrentStudy,
     participant: CurrentParticipant,  # unknown: 404, nothing touched
     confirm: Annotated[str, Form()] = "",
 ) -> Response:
-    """Admins only, confirmed by typing the code: erase the participant's personal data (audited)."""
+    """Confirmed by typing the code: erase the participant's personal data (audited). Admins and
+    the study's owners and experimenters (consent is withdrawn to whoever runs the study)."""
     slug = study.slug
     live = getattr(request.app.state, "live", None)
     try:
-        if confirm.strip() != participant.code:
+        if canonical_participant_code(confirm) != canonical_participant_code(participant.code):
             raise StudyError(f"Type the participant code {participant.code} to confirm; nothing was deleted.")
         if live is not None and any(b.id in live.sessions for b in participant.blocks):
             # A recording being written would come back after its folder is deleted.
@@ -175,17 +185,67 @@ def delete_participant(
     except StudyError as exc:
         db.rollback()
         study = service.get_study(db, slug=slug)
-        return render(
-            request,
-            "studies/detail.html",
-            status_code=409 if isinstance(exc, ParticipantBusy) else 400,
-            error=str(exc),
-            study=study,
-            balance=service.order_balance(study),
-        )
+        return _study_page(request, db, study, status_code=409 if isinstance(exc, ParticipantBusy) else 400,
+                           error=str(exc))
     request.session["study_notice"] = (
         f"Deleted the personal data of {participant.code}: {counts['recording_files']} recording files, "
         f"{counts['responses']} questionnaire responses ({counts['answers']} answers), "
         f"{counts['device_pairings']} device pairings. The code stays as a tombstone."
     )
     return RedirectResponse(f"/studies/{slug}", status_code=303)
+
+
+# ---------------------------------------------------------------- members (owners and admins)
+
+
+def _change_members(request: Request, db: DbSession, study: Study, change: Callable[[], str], *,
+                    back: str | None = None) -> Response:
+    """Run one membership change; back to the study page (or `back`) with a notice, or the page with
+    the refusal."""
+    slug = study.slug
+    try:
+        notice = change()
+    except StudyError as exc:
+        db.rollback()
+        return _study_page(request, db, service.get_study(db, slug=slug),
+                           status_code=409 if isinstance(exc, StudyConflict) else 400, error=str(exc))
+    request.session["study_notice" if back is None else "studies_notice"] = notice
+    return RedirectResponse(back or f"/studies/{slug}#members", status_code=303)
+
+
+@router.post("/studies/{slug}/members", dependencies=[CsrfChecked])
+def add_member(
+    request: Request, db: DbSession, user: StudyManager, study: CurrentStudy,
+    username: Annotated[str, Form()] = "", role: Annotated[str, Form()] = "",
+) -> Response:
+    def change() -> str:
+        member = membership.add_member(db, study=study, username=username, role=role, actor=user)
+        return f"{member.experimenter.username} is now {member.role} of this study."
+
+    return _change_members(request, db, study, change)
+
+
+@router.post("/studies/{slug}/members/role", dependencies=[CsrfChecked])
+def change_member_role(
+    request: Request, db: DbSession, user: StudyManager, study: CurrentStudy,
+    username: Annotated[str, Form()] = "", role: Annotated[str, Form()] = "",
+) -> Response:
+    def change() -> str:
+        member = membership.set_member_role(db, study=study, username=username, role=role, actor=user)
+        return f"{member.experimenter.username} is now {member.role} of this study."
+
+    return _change_members(request, db, study, change)
+
+
+@router.post("/studies/{slug}/members/remove", dependencies=[CsrfChecked])
+def remove_member(
+    request: Request, db: DbSession, user: StudyManager, study: CurrentStudy,
+    username: Annotated[str, Form()] = "",
+) -> Response:
+    def change() -> str:
+        membership.remove_member(db, study=study, username=username, actor=user)
+        return f"{username.strip()} is no longer a member of {study.slug!r}."
+
+    # An owner who left a study can no longer see it: back to their list of studies.
+    left = username.strip() == user.username and user.role != "admin"
+    return _change_members(request, db, study, change, back="/studies" if left else None)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import re
+import string
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
@@ -18,7 +20,41 @@ def _deg(radians: float) -> float:
     return round(math.degrees(radians), 9)
 
 SLUG_RE = r"^[a-z0-9][a-z0-9-]{1,62}$"
-CODE_RE = r"^[a-z][a-z0-9_]{0,31}$"
+CODE_RE = r"^[a-z][a-z0-9_]{0,31}$"  # condition, task and command codes (participant codes: below)
+
+# Participant codes have their own rule. Canonical form: upper case, so `p01` is `P01`; a study holds
+# each canonical code once (the database's unique index on (study_id, upper(code)) keeps that too).
+PARTICIPANT_CODE_MAX = 32
+_PARTICIPANT_CODE_CHARS = re.compile(r"[A-Za-z0-9_-]")
+_SEPARATORS = "_-"
+# ASCII only, like SQLite's upper(): str.upper() would turn a dotless 'ı' into 'I' and 'ß' into 'SS'.
+_ASCII_UPPER = str.maketrans(string.ascii_lowercase, string.ascii_uppercase)
+
+
+def canonical_participant_code(code: str) -> str:
+    """The stored form of a participant code, for lookups too: spaces around it dropped, upper case.
+
+    No other rule is applied here, so a code registered before the rules (say `P01_`) is still found."""
+    return code.strip().translate(_ASCII_UPPER)
+
+
+def check_new_participant_code(code: str) -> str:
+    """A new participant code in its canonical form, or ValueError saying which rule it breaks.
+
+    The rule: 1-32 characters, only letters A-Z, digits, '-' and '_', starting and ending with a
+    letter or digit; case is ignored (stored upper case)."""
+    code = code.strip()
+    if not code:
+        raise ValueError("A participant code cannot be empty.")
+    if len(code) > PARTICIPANT_CODE_MAX:
+        raise ValueError(f"A participant code has at most {PARTICIPANT_CODE_MAX} characters; this one has {len(code)}.")
+    bad = sorted({c for c in code if not _PARTICIPANT_CODE_CHARS.fullmatch(c)})
+    if bad:
+        raise ValueError("A participant code uses only letters A-Z, digits, '-' and '_' (no names); "
+                         f"{code!r} contains {' '.join(repr(c) for c in bad)}.")
+    if code[0] in _SEPARATORS or code[-1] in _SEPARATORS:
+        raise ValueError(f"A participant code cannot start or end with '_' or '-' ({code!r}).")
+    return canonical_participant_code(code)
 
 
 class _Strict(BaseModel):
@@ -48,6 +84,8 @@ class AnalysisPlan(_Strict):
     padjust: Literal["bonf", "holm", "none"] = "bonf"
     alpha_threshold: float = Field(default=0.7, gt=0, lt=1)
     between: Literal["order", None] = "order"
+    # Sums of squares of the mixed ANOVA: 3 as SPSS, JASP and afex report it; 2 weights groups by size.
+    ss_type: Literal[2, 3] = 3
 
 
 class RobotDefaults(_Strict):

@@ -15,9 +15,9 @@ from study_app import recordings
 from study_app.audit import record_audit
 from study_app.clock import utcnow
 from study_app.devices.models import DevicePairing
-from study_app.events.log import append_event
+from study_app.events.log import append_event, lock_study_for_append
 from study_app.questionnaire.models import Answer, Response
-from study_app.studies import allocation
+from study_app.studies import allocation, membership
 from study_app.studies.exceptions import (
     ParticipantBusy,
     ParticipantNotFound,
@@ -26,7 +26,7 @@ from study_app.studies.exceptions import (
     StudyNotFound,
 )
 from study_app.studies.models import Block, Condition, Participant, Study, Trial
-from study_app.studies.schemas import StudyDesign
+from study_app.studies.schemas import StudyDesign, canonical_participant_code, check_new_participant_code
 from study_app.yamlfile import load_yaml_model
 
 PRESETS_PACKAGE = "study_app.studies.presets"
@@ -78,6 +78,8 @@ def create_study(
     )
     db.add(study)
     db.flush()
+    if experimenter_id is not None:
+        membership.add_creator(db, study=study, experimenter_id=experimenter_id)
     record_audit(
         db,
         actor=actor,
@@ -108,9 +110,10 @@ def get_study(db: Session, *, slug: str) -> Study:
 
 
 def get_participant(db: Session, *, study: Study, code: str) -> Participant:
+    """Participant `code` of the study, whatever the case it is typed in (`p01` is `P01`)."""
     participant = db.scalar(
         select(Participant)
-        .where(Participant.study_id == study.id, Participant.code == code)
+        .where(Participant.study_id == study.id, _same_code(code))
         .options(selectinload(Participant.blocks).selectinload(Block.trials))
     )
     if participant is None:
@@ -162,18 +165,28 @@ def _next_code(study: Study, prefix: str) -> str:
     return f"{prefix}{(max(numbers, default=0) + 1):02d}"
 
 
+def _same_code(code: str) -> Any:
+    """The condition "is participant `code`": canonical on both sides, so case never splits a participant
+    (upper(code) is what the database's unique index covers)."""
+    return func.upper(Participant.code) == canonical_participant_code(code)
+
+
 def find_participant_id(db: Session, *, slug: str, code: str) -> int | None:
     """The id of participant `code` of study `slug`, or None (no 404: for sockets that just close)."""
-    return db.scalar(select(Participant.id).join(Study).where(Study.slug == slug, Participant.code == code))
+    return db.scalar(select(Participant.id).join(Study).where(Study.slug == slug, _same_code(code)))
 
 
-def pairable_participants(db: Session) -> list[Participant]:
-    """Participants a tablet can be paired to: not excluded, in a study that is not archived."""
-    return list(db.scalars(
+def pairable_participants(db: Session, *, study_ids: set[int] | None = None) -> list[Participant]:
+    """Participants a tablet can be paired to: not excluded, in a study that is not archived (and,
+    unless `study_ids` is None, one of those studies: the ones the user may change)."""
+    query = (
         select(Participant).join(Study)
         .where(Participant.excluded.is_(False), Study.status != "archived")
         .order_by(Study.slug, Participant.code)
-    ))
+    )
+    if study_ids is not None:
+        query = query.where(Study.id.in_(study_ids))
+    return list(db.scalars(query))
 
 
 def demographics_from_form(*, age: str = "", gender: str = "") -> dict[str, Any]:
@@ -198,15 +211,19 @@ def register_participant(
     demographics: dict[str, Any] | None = None,
 ) -> Participant:
     """Allocate the next free slot: the lowest slot none of whose holders is active, else a new one."""
-    # Lock the study row so two consoles registering at once cannot take the same slot.
-    db.execute(select(Study.id).where(Study.id == study.id).with_for_update())
+    # Lock the study (on SQLite too, where FOR UPDATE does nothing) so two consoles registering at
+    # once cannot take the same slot or code.
+    lock_study_for_append(db, study_id=study.id)
     db.refresh(study)
     design = _design(study)
-    code = (code or "").strip() or _next_code(study, design.participant_code_prefix)
-    if not re.fullmatch(r"[A-Za-z0-9_-]{1,32}", code):
-        raise StudyConflict("A participant code is 1-32 letters, digits, '_' or '-' (no names).")
-    if any(p.code == code for p in study.participants):
-        raise StudyConflict(f"Participant code {code!r} is already used in this study.")
+    typed = (code or "").strip()
+    try:
+        code = check_new_participant_code(typed) if typed else _next_code(study, design.participant_code_prefix)
+    except ValueError as exc:
+        raise StudyConflict(str(exc)) from exc
+    if any(canonical_participant_code(p.code) == code for p in study.participants):
+        same = "" if typed == code else f": {typed!r} is {code}"
+        raise StudyConflict(f"{code} is already registered in this study (codes ignore case{same}).")
     active_slots = {p.slot for p in study.participants if not p.excluded}
     needed = max(active_slots, default=0) + 1
     table = study.allocation_table or _ensure_allocation_table(db, study, needed, actor)

@@ -10,18 +10,27 @@ from typing import Any
 from fastapi import APIRouter, HTTPException, Request, WebSocket
 from fastapi.responses import JSONResponse, Response
 from sqlalchemy.orm import Session
+from starlette.concurrency import run_in_threadpool
 
 from study_app.auth.dependencies import (
-    WRITER_ROLES,
     CsrfChecked,
     CurrentExperimenter,
-    StudyWriter,
     WebSocketUser,
+    accept_console_socket,
     same_origin,
 )
 from study_app.db import DbSession
 from study_app.devices import service as pairing
-from study_app.studies.dependencies import CurrentParticipant, CurrentStudy
+from study_app.devices.router import page_device
+from study_app.inputs import DbId, DbIndex, SeqAfter
+from study_app.studies.dependencies import (
+    BlockAccess,
+    BlockEditor,
+    CurrentParticipant,
+    CurrentStudy,
+    CurrentStudyAccess,
+    socket_block_access,
+)
 from study_app.templating import render
 from study_app.wizard import service
 from study_app.wizard.exceptions import WizardError
@@ -52,20 +61,20 @@ def _viser_url(request: Request) -> str | None:
 @router.get("/studies/{slug}/participants/{code}/blocks/{period}")
 def console_page(
     request: Request, db: DbSession, user: CurrentExperimenter, study: CurrentStudy,
-    participant: CurrentParticipant, period: int, observe: bool = False,
+    participant: CurrentParticipant, access: CurrentStudyAccess, period: DbIndex, observe: bool = False,
 ) -> Response:
     try:
         block = service.find_block(db, participant=participant, period=period)
     except WizardError as exc:
         raise HTTPException(404, str(exc)) from None
-    role = "wizard" if user.role in WRITER_ROLES and not observe else "observer"
+    role = "wizard" if access.can_change and not observe else "observer"
     return render(request, "wizard/console.html", study=study, participant=participant, block=block,
                   role=role, viser_url=_viser_url(request),
                   remote_devices=service.paired_remotes(db, participant_id=participant.id))
 
 
 @router.get("/api/blocks/{block_id}/state")
-async def block_state(request: Request, user: CurrentExperimenter, block_id: int) -> Response:
+async def block_state(request: Request, user: CurrentExperimenter, access: BlockAccess, block_id: DbId) -> Response:
     try:
         return JSONResponse(await _runtime(request).snapshot(block_id))
     except WizardError as exc:
@@ -73,14 +82,15 @@ async def block_state(request: Request, user: CurrentExperimenter, block_id: int
 
 
 @router.get("/api/blocks/{block_id}/events")
-def block_events(db: DbSession, user: CurrentExperimenter, block_id: int, after: int = 0) -> Response:
+def block_events(db: DbSession, user: CurrentExperimenter, access: BlockAccess, block_id: DbId,
+                 after: SeqAfter = 0) -> Response:
     from study_app.events.bus import event_message
 
     return JSONResponse([event_message(e) for e in service.block_events(db, block_id=block_id, after_seq=after)])
 
 
 @router.post("/api/blocks/{block_id}/predictions", dependencies=[CsrfChecked], status_code=201)
-async def post_prediction(request: Request, user: StudyWriter, block_id: int, prediction: PredictionIn) -> Response:
+async def post_prediction(request: Request, user: BlockEditor, block_id: DbId, prediction: PredictionIn) -> Response:
     """A prediction from any gesture source: shown to the wizard as a suggestion, logged (docs/wizard.md)."""
     try:
         result = await _runtime(request).receive_prediction(block_id, prediction, actor=user.username)
@@ -93,15 +103,19 @@ async def post_prediction(request: Request, user: StudyWriter, block_id: int, pr
 
 
 @router.websocket("/ws/blocks/{block_id}")
-async def console_socket(websocket: WebSocket, user: WebSocketUser, block_id: int, observe: bool = False) -> None:
+async def console_socket(websocket: WebSocket, user: WebSocketUser, block_id: DbId, observe: bool = False) -> None:
     runtime = _runtime(websocket)
+    # A block of a study the user is not a member of is answered as an unknown one.
+    access = await run_in_threadpool(socket_block_access, websocket, user, block_id)
     try:
+        if access is None:
+            raise WizardError("no such block")
         await runtime.context(block_id, refresh=True)
     except WizardError:
         await websocket.close(code=4404, reason="no such block")
         return
-    await websocket.accept()
-    role: Role = "wizard" if user.role in WRITER_ROLES and not observe else "observer"
+    await accept_console_socket(websocket)
+    role: Role = "wizard" if access.can_change and not observe else "observer"
     connection = await runtime.connect(websocket, role=role, actor=user.username, block_id=block_id,
                                        experimenter_id=user.id)
     await runtime.serve(connection)
@@ -118,9 +132,7 @@ def _remote_device(db: Session, token: str | None) -> Any:
 def remote_page(request: Request, db: DbSession) -> Response:
     """The phone/tablet page: shows a pairing code until the experimenter pairs it, then the controls."""
     settings = request.app.state.settings
-    device, new_token = pairing.device_for_page(
-        db, request.cookies.get(REMOTE_COOKIE), kind="remote", ttl_s=settings.pairing_code_ttl_s
-    )
+    device, new_token = page_device(request, db, kind="remote", cookie=REMOTE_COOKIE)
     response = render(request, "wizard/remote.html", device=device,
                       participant_code=service.participant_code(db, participant_id=device.participant_id))
     if new_token is not None:

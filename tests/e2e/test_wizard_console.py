@@ -9,7 +9,7 @@ from typing import Any
 
 import pytest
 from sqlalchemy import select
-from support import PASSWORD, LiveServer, live_server_on, make_user
+from support import PASSWORD, LiveServer, join_study, live_server_on, make_user
 
 from study_app.events.models import Event
 from study_app.studies import service as studies
@@ -43,6 +43,8 @@ def setup_study_block(server: LiveServer, condition: str) -> tuple[str, str, int
         make_user(db, "alice", "experimenter")
         make_user(db, "olga", "analyst")
         study = studies.create_study(db, design=studies.load_preset("paper"), actor="alice")
+        join_study(db, study, "alice")
+        join_study(db, study, "olga", role="analyst")
         participant = studies.register_participant(db, study=study, actor="alice", code="P07")
         block = next(b for b in participant.blocks if b.condition.code == condition)
         return study.slug, participant.code, block.period, block.id

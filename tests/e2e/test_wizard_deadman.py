@@ -13,7 +13,7 @@ from typing import Any
 import pytest
 from freezing_proxy import ThreadedFreezingProxy
 from sqlalchemy import select
-from support import PASSWORD, LiveServer, live_server_on, make_user
+from support import PASSWORD, LiveServer, join_study, live_server_on, make_user
 
 from study_app.devices import service as pairing
 from study_app.events.models import Event
@@ -32,6 +32,7 @@ def _setup(server: LiveServer, condition: str) -> tuple[str, int, str]:
     with server.app.state.session_factory() as db:
         make_user(db, "alice", "experimenter")
         study = studies.create_study(db, design=studies.load_preset("paper"), actor="alice")
+        join_study(db, study, "alice")
         participant = studies.register_participant(db, study=study, actor="alice", code="P07")
         block = next(b for b in participant.blocks if b.condition.code == condition)
         wizard_service.start_block(db, block_id=block.id, actor="alice")

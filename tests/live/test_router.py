@@ -13,9 +13,11 @@ import numpy as np
 from fastapi.testclient import TestClient
 from sqlalchemy import select
 from sqlalchemy.orm import Session
-from support import login, make_user
+from support import join_study, login, make_user
 
+from study_app import recordings
 from study_app.audit import Audit
+from study_app.studies import membership
 from study_app.studies import service as studies
 
 from .test_pipeline import synthetic_video
@@ -25,6 +27,7 @@ def study_block(db: Session) -> tuple[str, str, int]:
     make_user(db, "root", "admin")
     make_user(db, "alice", "experimenter")
     study = studies.create_study(db, design=studies.load_preset("paper"), actor="root")
+    join_study(db, study, "alice")
     participant = studies.register_participant(db, study=study, actor="root", code="P01")
     return study.slug, participant.code, participant.blocks[0].id
 
@@ -64,12 +67,13 @@ def test_record_list_replay_and_delete(client: TestClient, db: Session, tmp_path
     assert status["session"]["processed"] > 0
     assert post(client, csrf, f"/api/live/blocks/{block_id}/camera/stop").json()["session"] is None
 
-    folder = settings.data_dir / "recordings" / slug / code
+    participant = studies.get_participant(db, study=studies.get_study(db, slug=slug), code=code)
+    folder = recordings.participant_dir(settings, study_id=participant.study_id, participant_id=participant.id)
     files = sorted(p.suffix for p in folder.iterdir())
     assert files == [".avi", ".json", ".npz"]
     name = next(folder.glob("*.json")).stem
     page = client.get(f"/studies/{slug}/participants/{code}/recordings")
-    assert name in page.text and "rec-delete" not in page.text  # the delete button is for admins
+    assert name in page.text and "rec-delete" in page.text  # for admins, owners and study experimenters
     replay = client.get(f"/api/live/recordings/{slug}/{code}/{name}").json()
     assert len(replay["mono_ns"]) == len(replay["pose"]) > 0
     assert {"camera.started", "camera.stopped"} <= {e["type"] for e in replay["events"]}
@@ -77,13 +81,15 @@ def test_record_list_replay_and_delete(client: TestClient, db: Session, tmp_path
     assert frame.headers["content-type"] == "image/jpeg" and frame.content[:2] == b"\xff\xd8"
 
     delete = f"/studies/{slug}/participants/{code}/recordings/delete"
-    assert client.post(delete, headers={"X-CSRF-Token": csrf}).status_code == 403
+    membership.set_member_role(db, study=studies.get_study(db, slug=slug), username="alice", role="analyst", actor=None)
+    assert "rec-delete" not in client.get(f"/studies/{slug}/participants/{code}/recordings").text
+    assert client.post(delete, headers={"X-CSRF-Token": csrf}).status_code == 403  # a study analyst
     csrf = login(client, "root")
     response = client.post(delete, headers={"X-CSRF-Token": csrf}, follow_redirects=False)
     assert response.status_code == 303
     assert not folder.exists()
     audit = db.scalars(select(Audit).where(Audit.action == "recordings.delete")).one()
-    assert audit.actor == "root" and audit.details == {"files": 3}
+    assert audit.actor == "root" and audit.details["files"] == 3 and audit.details["participant_id"] == participant.id
 
 
 def test_camera_page_pairs_and_streams_frames(client: TestClient, db: Session) -> None:

@@ -8,6 +8,7 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import select
 from sqlalchemy.orm import Session
+from support import join_study, socket_protocols
 
 from study_app.audit import Audit
 from study_app.questionnaire.library import get_instrument
@@ -20,6 +21,7 @@ KIRBY_KEYS = get_instrument("kirby_hri").item_keys
 
 def _study(db: Session) -> None:
     study = studies.create_study(db, design=studies.load_preset("paper"), actor="t")
+    join_study(db, study, "alice")  # the `logged_in` account
     studies.register_participant(db, study=study, actor="t")
     studies.register_participant(db, study=study, actor="t")
 
@@ -162,7 +164,11 @@ def test_the_console_page_is_nudged_and_the_tablet_cannot_watch(
     with pytest.raises(WebSocketDisconnect) as refused, tablet.websocket_connect(watch) as socket:
         socket.receive_json()
     assert refused.value.code == 4403
-    with console.websocket_connect(watch) as socket:
+    with pytest.raises(WebSocketDisconnect) as refused, console.websocket_connect(watch) as socket:
+        socket.receive_json()
+    assert refused.value.code == 4403  # logged in, but the page did not offer the CSRF token
+    with console.websocket_connect(watch, subprotocols=socket_protocols(csrf)) as socket:
+        assert socket.accepted_subprotocol == "study-app"
         tablet.put(f"/api/tablet/responses/{rid}/answers/sec_safe", json={"value": 3})
         assert socket.receive_json() == {"type": "refresh", "reason": "answer"}
 

@@ -64,7 +64,7 @@ def test_duplicate_slug_and_code_are_refused(db: Session) -> None:
     with pytest.raises(StudyConflict, match="exists already"):
         service.create_study(db, design=service.load_preset("paper"), actor="t")
     service.register_participant(db, study=study, actor="t", code="P07")
-    with pytest.raises(StudyConflict, match="already used"):
+    with pytest.raises(StudyConflict, match="already registered"):
         service.register_participant(db, study=study, actor="t", code="P07")
     with pytest.raises(StudyConflict, match="no names"):
         service.register_participant(db, study=study, actor="t", code="Maria Garcia")

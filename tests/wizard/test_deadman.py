@@ -17,7 +17,16 @@ from pathlib import Path
 import pytest
 from deadman_drill import FAILURES, drill
 from sqlalchemy import select
-from support import HEARTBEAT, PASSWORD, LiveServer, http_login, live_server_on, make_user
+from support import (
+    HEARTBEAT,
+    PASSWORD,
+    LiveServer,
+    http_login,
+    join_study,
+    live_server_on,
+    make_user,
+    socket_protocols,
+)
 from websockets.asyncio.client import connect
 
 from study_app.devices import service as pairing
@@ -40,6 +49,7 @@ def _prepare(server: LiveServer, *, start: str) -> dict[str, int | str]:
     with server.app.state.session_factory() as db:
         make_user(db, "alice", "experimenter")
         study = studies.create_study(db, design=studies.load_preset("paper"), actor="alice")
+        join_study(db, study, "alice")
         participant = studies.register_participant(db, study=study, actor="alice", code="P01")
         blocks = {b.condition.code: b.id for b in participant.blocks}
         wizard_service.start_block(db, block_id=blocks[start], actor="alice")
@@ -82,8 +92,8 @@ def test_heartbeats_keep_a_motion_going_and_another_blocks_controller_stops_noth
     base = server.url.replace("http://", "ws://")
 
     async def run() -> dict[str, object]:
-        console = await connect(f"{base}/ws/blocks/{setup['block_id']}?csrf={csrf}",
-                                additional_headers={"Cookie": cookie})
+        console = await connect(f"{base}/ws/blocks/{setup['block_id']}", additional_headers={"Cookie": cookie},
+                                subprotocols=socket_protocols(csrf))
         hello = json.loads(await console.recv())
         assert hello["type"] == "hello" and hello["heartbeat_ms"] == 100
 
