@@ -70,9 +70,12 @@ def test_a_left_clip_becomes_an_accepted_suggestion_and_training_data(browser: A
     wizard.keyboard.press("Enter")
     wizard.wait_for_selector("#wz-suggestion[hidden]", state="attached")
     wizard.wait_for_selector('#wz-log li[data-type="command.result"]', timeout=20000)
-    heading = float(wizard.locator('[data-robot="heading_deg"]').inner_text())
-    assert heading > 10, heading  # turned left (counter-clockwise)
-    assert math.isclose(server.app.state.wizard.robot.state().heading_rad, math.radians(heading), abs_tol=0.05)
+    final_deg = math.degrees(server.app.state.wizard.robot.state().heading_rad)
+    assert final_deg > 10, final_deg  # turned left (counter-clockwise)
+    # The page shows the robot's state as its updates arrive: the last one may follow the result.
+    wizard.wait_for_function(
+        "want => Math.abs(parseFloat(document.querySelector('[data-robot=\"heading_deg\"]').textContent) - want) < 3",
+        arg=final_deg, timeout=5000)
 
     wizard.wait_for_selector('#live-state:text("video: ended")', timeout=20000)
     wizard.click("#live-stop")
