@@ -18,10 +18,9 @@ Settings.max_websocket_message_bytes).
 
 from __future__ import annotations
 
-import json
+import functools
 import re
 from collections.abc import Mapping
-from typing import Any
 
 from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
@@ -70,27 +69,20 @@ def _header(scope: Scope, name: bytes) -> str | None:
     return None
 
 
-def _wants_html(scope: Scope) -> bool:
-    return not scope["path"].startswith("/api/") and "text/html" in (_header(scope, b"accept") or "")
-
-
 async def _refuse(scope: Scope, send: Send, status: int, message: str) -> None:
     """A short answer sent without touching the body: the app's error page for a browser, JSON else.
     The connection is closed after it (uvicorn does not keep alive a request whose body was left unread)."""
-    if _wants_html(scope):
-        from starlette.requests import Request
+    from starlette.requests import Request
 
-        from study_app.templating import templates
+    from study_app.templating import error_response
 
-        response: Any = templates.TemplateResponse(
-            Request(scope), "error.html", {"status": status, "message": message, "user": None, "csrf_token": ""},
-            status_code=status)
-        body, content_type = response.body, b"text/html; charset=utf-8"
-    else:
-        body, content_type = json.dumps({"detail": message}).encode(), b"application/json"
-    await send({"type": "http.response.start", "status": status, "headers": [
-        (b"content-type", content_type), (b"content-length", str(len(body)).encode()), (b"connection", b"close")]})
-    await send({"type": "http.response.body", "body": body})
+    response = error_response(Request(scope), status, message)
+    response.headers["connection"] = "close"
+    await response(scope, _no_body, send)
+
+
+async def _no_body() -> Message:  # a response never reads the request; the body stays unread
+    raise RuntimeError("a refusal does not read the request body")
 
 
 class RequestGate:
@@ -155,6 +147,7 @@ class RequestGate:
 _HOST = re.compile(r"^(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+)(:\d{1,5})?$")
 
 
+@functools.lru_cache(maxsize=64)  # per Host header (a client's, so bounded); built on every response otherwise
 def content_security_policy(host: str | None, *, viser_port: int | None) -> str:
     """The policy of every page: only this server's own scripts, styles and sockets; the viser 3D
     view (its own port on the host the browser used) as the only frame from elsewhere."""

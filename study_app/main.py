@@ -18,6 +18,7 @@ from study_app.api_docs import router as api_docs_router
 from study_app.auth.exceptions import LoginRequired
 from study_app.auth.router import router as auth_router
 from study_app.auth.service import LoginThrottle
+from study_app.auth.sockets import ConsoleSockets
 from study_app.config import Settings, get_settings
 from study_app.db import make_engine, make_session_factory
 from study_app.devices.limits import PairingGuard, purging_expired_pairings
@@ -33,21 +34,11 @@ from study_app.recordings import move_legacy_recordings
 from study_app.reports.router import router as reports_router
 from study_app.studies.exceptions import ParticipantNotFound, StudyError, StudyNotFound
 from study_app.studies.router import router as studies_router
-from study_app.templating import render
+from study_app.templating import error_response, wants_html
 from study_app.wizard.router import router as wizard_router
 from study_app.wizard.runtime import open_runtime
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
-
-
-def _wants_html(request: Request) -> bool:
-    return not request.url.path.startswith("/api/") and "text/html" in request.headers.get("accept", "")
-
-
-def _error_response(request: Request, status: int, message: str) -> Response:
-    if _wants_html(request):
-        return render(request, "error.html", status_code=status, status=status, message=message)
-    return JSONResponse({"detail": message}, status_code=status)
 
 
 def _readable_validation_error(exc: RequestValidationError, shown_errors: int = 5) -> str:
@@ -66,27 +57,27 @@ def _readable_validation_error(exc: RequestValidationError, shown_errors: int = 
 def install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(LoginRequired)
     async def login_required(request: Request, exc: LoginRequired) -> Response:
-        if _wants_html(request) and request.method == "GET":
+        if wants_html(request) and request.method == "GET":
             return RedirectResponse(f"/login?next={request.url.path}", status_code=303)
         return JSONResponse({"detail": "Log in first."}, status_code=401)
 
     @app.exception_handler(StudyNotFound)
     @app.exception_handler(ParticipantNotFound)
     async def not_found(request: Request, exc: StudyError) -> Response:
-        return _error_response(request, 404, str(exc))
+        return error_response(request, 404, str(exc))
 
     @app.exception_handler(StudyError)
     async def study_error(request: Request, exc: StudyError) -> Response:
-        return _error_response(request, 400, str(exc))
+        return error_response(request, 400, str(exc))
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(request: Request, exc: RequestValidationError) -> Response:
-        return _error_response(request, 422, _readable_validation_error(exc))
+        return error_response(request, 422, _readable_validation_error(exc))
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(request: Request, exc: StarletteHTTPException) -> Response:
         message = "There is no such page." if exc.status_code == 404 else str(exc.detail)
-        response = _error_response(request, exc.status_code, message)
+        response = error_response(request, exc.status_code, message)
         if exc.headers:
             response.headers.update(exc.headers)
         return response
@@ -97,7 +88,7 @@ def install_error_handlers(app: FastAPI) -> None:
         import logging
 
         logging.getLogger("study_app").exception("unhandled error on %s", request.url.path)
-        return _error_response(request, 500, "Something went wrong on the server; it has been logged.")
+        return error_response(request, 500, "Something went wrong on the server; it has been logged.")
 
 
 def purge_expired_pairings(app: FastAPI) -> int:
@@ -136,6 +127,7 @@ def create_app(settings: Settings | None = None, *, check_migrations: bool = Tru
         first_delay_s=settings.login_first_delay_s, max_delay_s=settings.login_max_delay_s,
         forget_after_s=settings.login_forget_after_s,
     )
+    app.state.console_sockets = ConsoleSockets()
     app.state.pairing_guard = PairingGuard(
         max_failures=settings.pairing_max_failures, failure_window_s=settings.pairing_failure_window_s,
         max_pending=settings.pairing_max_pending_per_client,

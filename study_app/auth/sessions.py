@@ -11,6 +11,7 @@ import hashlib
 import secrets
 from dataclasses import dataclass
 from datetime import datetime, timedelta
+from typing import Any
 
 from sqlalchemy import bindparam, delete, func, select, update
 from sqlalchemy.orm import Session
@@ -101,18 +102,22 @@ def revoke_user_sessions(db: Session, *, experimenter_id: int, reason: str, keep
     return int(result.rowcount)  # type: ignore[attr-defined]
 
 
+def _live(lifetimes: Lifetimes, now: datetime) -> tuple[Any, ...]:
+    """What session_user checks, as SQL criteria (the account's being active aside)."""
+    return (
+        LoginSession.revoked_at.is_(None),
+        LoginSession.created_at > now - timedelta(seconds=lifetimes.max_age_s),
+        LoginSession.last_seen_at > now - timedelta(seconds=lifetimes.idle_s),
+    )
+
+
 def open_sessions(db: Session, *, experimenter_id: int, lifetimes: Lifetimes,
                   now: datetime | None = None) -> list[LoginSession]:
     """An account's sessions that are still live, newest first (for its account page)."""
     now = now or utcnow()
     return list(db.scalars(
         select(LoginSession)
-        .where(
-            LoginSession.experimenter_id == experimenter_id,
-            LoginSession.revoked_at.is_(None),
-            LoginSession.created_at > now - timedelta(seconds=lifetimes.max_age_s),
-            LoginSession.last_seen_at > now - timedelta(seconds=lifetimes.idle_s),
-        )
+        .where(LoginSession.experimenter_id == experimenter_id, *_live(lifetimes, now))
         .order_by(LoginSession.created_at.desc())
     ))
 
@@ -122,11 +127,7 @@ def open_session_counts(db: Session, *, lifetimes: Lifetimes, now: datetime | No
     now = now or utcnow()
     rows = db.execute(
         select(LoginSession.experimenter_id, func.count())
-        .where(
-            LoginSession.revoked_at.is_(None),
-            LoginSession.created_at > now - timedelta(seconds=lifetimes.max_age_s),
-            LoginSession.last_seen_at > now - timedelta(seconds=lifetimes.idle_s),
-        )
+        .where(*_live(lifetimes, now))
         .group_by(LoginSession.experimenter_id)
     )
     return {experimenter_id: count for experimenter_id, count in rows.tuples()}

@@ -50,16 +50,7 @@ class ConsoleSockets:
         return closed
 
 
-_lock = threading.Lock()
-
-
 def console_sockets_of(app: Any) -> ConsoleSockets:
-    """The app's registry, created on first use (one per process)."""
-    sockets = getattr(app.state, "console_sockets", None)
-    if sockets is None:
-        with _lock:
-            sockets = getattr(app.state, "console_sockets", None)
-            if sockets is None:
-                sockets = ConsoleSockets()
-                app.state.console_sockets = sockets
+    """The app's registry (create_app makes one per app)."""
+    sockets: ConsoleSockets = app.state.console_sockets
     return sockets

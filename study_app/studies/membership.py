@@ -21,6 +21,7 @@ from sqlalchemy.orm import Session, selectinload
 
 from study_app.audit import record_audit
 from study_app.auth.models import Experimenter
+from study_app.inputs import MAX_DB_INT
 from study_app.studies.exceptions import StudyConflict, StudyError
 from study_app.studies.models import STUDY_ROLES, Block, Participant, Study, StudyMember
 
@@ -29,9 +30,6 @@ OWNER = "owner"
 # questionnaires, delete participants); "admin" stands for an admin account.
 CHANGE_ROLES = ("admin", OWNER, "experimenter")
 MANAGE_ROLES = ("admin", OWNER)
-# Block ids are 32-bit integers in both databases: a larger id cannot exist, and PostgreSQL would
-# refuse to compare with it.
-MAX_ID = 2**31 - 1
 
 
 class MembershipError(StudyError):
@@ -79,7 +77,7 @@ def access_of(db: Session, *, study: Study, user: Experimenter) -> StudyAccess |
 
 
 def study_of_block(db: Session, *, block_id: int) -> Study | None:
-    if not 0 < block_id <= MAX_ID:
+    if not 0 < block_id <= MAX_DB_INT:  # a larger id cannot exist; PostgreSQL would refuse to compare
         return None
     return db.scalar(select(Study).join(Participant).join(Block).where(Block.id == block_id))
 
