@@ -42,7 +42,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import httpx
 from _server import served  # benchmarks/_server.py: the script folder is on sys.path
 from support import http_login, socket_protocols  # tests/support.py (on sys.path through _server)
 
@@ -163,19 +162,59 @@ class Tally:
     errors: list[str] = field(default_factory=list)
 
 
-async def _answer(client: httpx.AsyncClient, tablet: Tablet, key: str, rev: int, tally: Tally) -> None:
+class TabletClient:
+    """One tablet's keep-alive HTTP/1.1 connection, written by hand to cost the machine little.
+
+    Why not httpx: its client spent 3.6 ms of CPU per request here against the server's 1.8 ms, on
+    the same two cores, so the benchmark measured the client. This one sends a prepared request
+    and reads the status line, the headers and a Content-Length body: ~0.1 ms per request.
+    """
+
+    def __init__(self, base: str, token: str) -> None:
+        host_port = base.removeprefix("http://")
+        self.host, port = host_port.rsplit(":", 1)
+        self.port = int(port)
+        self.headers = (f"Host: {host_port}\r\nCookie: {TABLET_COOKIE}={token}\r\n"
+                        "Content-Type: application/json\r\n")
+        self.reader: asyncio.StreamReader | None = None
+        self.writer: asyncio.StreamWriter | None = None
+
+    async def __aenter__(self) -> TabletClient:
+        self.reader, self.writer = await asyncio.open_connection(self.host, self.port)
+        return self
+
+    async def __aexit__(self, *_: object) -> None:
+        if self.writer is not None:
+            self.writer.close()
+            await self.writer.wait_closed()
+
+    async def request(self, method: str, path: str, body: dict[str, Any]) -> tuple[int, bytes]:
+        assert self.reader is not None and self.writer is not None
+        data = json.dumps(body).encode()
+        self.writer.write(f"{method} {path} HTTP/1.1\r\n{self.headers}Content-Length: {len(data)}\r\n\r\n"
+                          .encode() + data)
+        status = int((await self.reader.readline()).split(b" ", 2)[1])
+        length = 0
+        while (line := await self.reader.readline()) not in (b"\r\n", b""):
+            name, _, value = line.partition(b":")
+            if name.lower() == b"content-length":
+                length = int(value)
+        return status, await self.reader.readexactly(length)
+
+
+async def _answer(client: TabletClient, tablet: Tablet, key: str, rev: int, tally: Tally) -> None:
     sent = time.perf_counter()
     try:
-        reply = await client.put(f"/api/tablet/responses/{tablet.response_id}/answers/{key}",
-                                 json={"value": tablet.answers[key], "rev": rev})
-    except httpx.HTTPError as exc:
+        status, body = await client.request("PUT", f"/api/tablet/responses/{tablet.response_id}/answers/{key}",
+                                            {"value": tablet.answers[key], "rev": rev})
+    except (OSError, asyncio.IncompleteReadError) as exc:
         tally.errors.append(f"answer: {exc!r}")
         return
-    if reply.status_code == 200:
+    if status == 200:
         tally.latencies_ms.append((time.perf_counter() - sent) * 1000)
         tally.acknowledged.add((tablet.response_id, key))
     else:
-        tally.errors.append(f"answer: {reply.status_code} {reply.text[:200]}")
+        tally.errors.append(f"answer: {status} {body[:200]!r}")
 
 
 async def saturated(base: str, tablets: list[Tablet]) -> tuple[Tally, float]:
@@ -183,19 +222,20 @@ async def saturated(base: str, tablets: list[Tablet]) -> tuple[Tally, float]:
     tally = Tally()
 
     async def one(tablet: Tablet) -> None:
-        async with httpx.AsyncClient(base_url=base, cookies={TABLET_COOKIE: tablet.token}, timeout=60) as client:
+        async with TabletClient(base, tablet.token) as client:
             for key in tablet.answers:
                 await _answer(client, tablet, key, 1, tally)
             try:
-                reply = await client.post(f"/api/tablet/responses/{tablet.response_id}/submit",
-                                          json={"submission_id": f"bench-{uuid.uuid4().hex}", "answers": {}})
-            except httpx.HTTPError as exc:
+                status, body = await client.request(
+                    "POST", f"/api/tablet/responses/{tablet.response_id}/submit",
+                    {"submission_id": f"bench-{uuid.uuid4().hex}", "answers": {}})
+            except (OSError, asyncio.IncompleteReadError) as exc:
                 tally.errors.append(f"submit: {exc!r}")
                 return
-            if reply.status_code == 200:
+            if status == 200:
                 tally.submitted += 1
             else:
-                tally.errors.append(f"submit: {reply.status_code} {reply.text[:200]}")
+                tally.errors.append(f"submit: {status} {body[:200]!r}")
 
     started = time.perf_counter()
     await asyncio.gather(*(one(t) for t in tablets))
@@ -209,7 +249,7 @@ async def paced(base: str, tablets: list[Tablet], seconds: float) -> tuple[Tally
 
     async def one(tablet: Tablet) -> None:
         keys = list(tablet.answers)
-        async with httpx.AsyncClient(base_url=base, cookies={TABLET_COOKIE: tablet.token}, timeout=60) as client:
+        async with TabletClient(base, tablet.token) as client:
             next_at = time.perf_counter() + rng.uniform(0, PACE_S)
             end = time.perf_counter() + seconds
             n = 0
@@ -247,6 +287,8 @@ async def _consoles(base: str, block_id: int, count: int, conn: Any) -> None:
     await wizard.send(json.dumps({"type": "block", "action": "start"}))
     pings: list[float] = []
     commands: list[float] = []
+    # Send times of what is on its way, kept only while measuring: an echo of something sent before
+    # "go" (held up while the benchmark set up the phase's participants) is not the phase's figure.
     pending_ping: dict[int, float] = {}
     pending_command: dict[str, float] = {}
     measuring = False
@@ -266,7 +308,8 @@ async def _consoles(base: str, block_id: int, count: int, conn: Any) -> None:
 
     async def beat(index: int, ws: Any) -> None:
         while True:
-            pending_ping[index] = time.perf_counter()
+            if measuring:
+                pending_ping[index] = time.perf_counter()
             await ws.send(HEARTBEAT)
             await asyncio.sleep(0.1)
 
@@ -274,7 +317,8 @@ async def _consoles(base: str, block_id: int, count: int, conn: Any) -> None:
         names = ["turn_left", "turn_right", "look_up", "look_down"]
         for n in range(10**9):
             command_id = f"c{n}"
-            pending_command[command_id] = time.perf_counter()
+            if measuring:
+                pending_command[command_id] = time.perf_counter()
             await wizard.send(json.dumps({"type": "command", "name": names[n % 4], "id": command_id}))
             await asyncio.sleep(0.2)
 
@@ -288,6 +332,8 @@ async def _consoles(base: str, block_id: int, count: int, conn: Any) -> None:
         if order == "go":
             pings.clear()
             commands.clear()
+            pending_ping.clear()
+            pending_command.clear()
             measuring = True
         elif order == "report":
             measuring = False
@@ -372,12 +418,13 @@ async def run_database(name: str, url: str, data_dir: Path, log: Path, args: arg
                 if with_consoles:
                     assert consoles is not None
                     consoles.go()
-                cpu_before = cpu_seconds(pid)
+                cpu_before, client_before = cpu_seconds(pid), cpu_seconds(os.getpid())
                 if phase == "saturated":
                     tally, took = await saturated(base, tablets)
                 else:
                     tally, took = await paced(base, tablets, args.realistic_s)
                 server_cpu_s = cpu_seconds(pid) - cpu_before
+                client_cpu_s = cpu_seconds(os.getpid()) - client_before
                 console_figures = _console_figures(consoles.report()) if with_consoles and consoles else {}
                 answers, submitted = await asyncio.to_thread(stored, url, [t.response_id for t in tablets])
                 lost = len(tally.acknowledged - answers) + max(0, tally.submitted - submitted)
@@ -387,6 +434,8 @@ async def run_database(name: str, url: str, data_dir: Path, log: Path, args: arg
                     "answer_p50_ms": pct(tally.latencies_ms, 50), "answer_p99_ms": pct(tally.latencies_ms, 99),
                     # CPU the server spent per request: the figure least moved by other work on the machine
                     "server_cpu_ms": round(server_cpu_s * 1000 / max(1, len(tally.latencies_ms) + tally.submitted), 2),
+                    # the tablets' HTTP clients' CPU per request, on the same cores
+                    "client_cpu_ms": round(client_cpu_s * 1000 / max(1, len(tally.latencies_ms) + tally.submitted), 2),
                     "submitted": tally.submitted, "errors": len(tally.errors), "first_error": tally.errors[:1],
                     "lost": lost, **console_figures, "load": load(),
                 })
@@ -406,7 +455,7 @@ def _console_figures(measured: dict[str, list[float]]) -> dict[str, float]:
 
 def print_table(rows: list[dict[str, Any]]) -> None:
     columns = ["database", "phase", "consoles", "answers_per_s", "answer_p50_ms", "answer_p99_ms",
-               "server_cpu_ms", "ping_p99_ms", "command_p50_ms", "command_p99_ms", "errors", "lost", "load"]
+               "server_cpu_ms", "client_cpu_ms", "ping_p99_ms", "command_p50_ms", "command_p99_ms", "errors", "lost", "load"]
     table = [[str(row.get(c, "")) for c in columns] for row in rows]
     widths = [max(len(c), *(len(r[i]) for r in table)) for i, c in enumerate(columns)]
     print("  ".join(c.ljust(w) for c, w in zip(columns, widths, strict=True)))

@@ -75,8 +75,9 @@ class Settings(BaseSettings):
     # Dead-man window: a console or remote that commanded a motion and is silent this long (no
     # heartbeat: a frozen link) has the robot stopped. Its pages send a heartbeat 5 times per window.
     controller_heartbeat_timeout_s: float = Field(default=0.5, ge=0.1, le=10)
-    # SQLite durability of the wizard's event-log writes: "normal" (WAL: survives an app crash, a
-    # power cut may lose the last few events; commits take ~0.1 ms) or "full" (fsync each, ~3 ms).
+    # SQLite durability of the writer thread's commits (the event log, the tablets' answers): "normal"
+    # (WAL: survives an app crash, a power cut may lose the last moments; commits take ~0.1 ms) or
+    # "full" (fsync each, ~3 ms).
     event_log_sqlite_synchronous: str = Field(default="normal", pattern="^(full|normal)$")
 
     gesture_static_checkpoint: Path | None = None

@@ -1,24 +1,22 @@
 """The in-process event bus: every event is persisted first (append_event, committed), then broadcast.
 
-Database work runs in submission order, so the event log's sequence numbers follow the order
-things were published: either on one dedicated thread (the loop never waits for the database;
-right for PostgreSQL over a network), or `inline` on the loop itself (SQLite in WAL mode commits in
-well under a millisecond, and skipping the thread hand-off avoids waiting for the GIL, which costs
-up to its 5 ms switch interval on a busy machine). A unit of work is a function `work(db) -> list[Event]` that changes rows and appends
-the events describing the change in the same transaction, so a row never changes without its event.
+Its database work runs on the app's one writer thread (study_app.events.batch_writer) as urgent
+units: ahead of the tablets' batched answers, never waiting for SQLite's write lock behind them (no
+other connection of the process writes at the same time), and in submission order, so the event
+log's sequence numbers follow the order things were published. The event loop never waits for the
+database. A unit of work is a function `work(db) -> list[Event]` that changes rows and appends the
+events describing the change in the same transaction, so a row never changes without its event.
 """
 
 from __future__ import annotations
 
-import asyncio
-import contextlib
 import logging
-from collections.abc import Callable, Iterator
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Callable
 from typing import Any, TypeVar
 
-from sqlalchemy.orm import Session, sessionmaker
+from sqlalchemy.orm import Session
 
+from study_app.events.batch_writer import BatchWriter
 from study_app.events.log import append_event
 from study_app.events.models import Event
 
@@ -44,12 +42,9 @@ def event_message(event: Event) -> dict[str, Any]:
 
 
 class EventBus:
-    def __init__(self, session_factory: sessionmaker[Session], *, inline: bool = False) -> None:
-        self._session_factory = session_factory
-        self.inline = inline
-        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="event-bus-db")
+    def __init__(self, writer: BatchWriter) -> None:
+        self.writer = writer
         self._subscribers: list[Subscriber] = []
-        self._db: Session | None = None
 
     def subscribe(self, callback: Subscriber) -> Callable[[], None]:
         """`callback(event_message)` after each event is committed (on the loop; must not block)."""
@@ -57,44 +52,17 @@ class EventBus:
         return lambda: self._subscribers.remove(callback) if callback in self._subscribers else None
 
     async def run(self, work: Callable[[Session], T]) -> T:
-        """Run `work(db)` on the database thread in its own committed transaction (no broadcast)."""
-        def job() -> T:
-            with self._unit_of_work() as db:
-                return work(db)
-
-        return await self._call(job)
-
-    @contextlib.contextmanager
-    def _unit_of_work(self) -> Iterator[Session]:
-        """One committed transaction on the bus's one long-lived session (only ever used by one
-        thread at a time: the loop when inline, else the single database thread). Emptied after
-        every unit, so nothing read in one unit is served stale in the next."""
-        if self._db is None:
-            self._db = self._session_factory()
-        db = self._db
-        try:
-            yield db
-            db.commit()
-        except BaseException:
-            db.rollback()
-            raise
-        finally:
-            db.expunge_all()
-
-    async def _call(self, job: Callable[[], T]) -> T:
-        if self.inline:
-            return job()
-        return await asyncio.get_running_loop().run_in_executor(self._executor, job)
+        """Run `work(db)` on the writer thread in its own committed transaction (no broadcast)."""
+        return await self.writer.run(work, urgent=True)
 
     async def transact(self, work: Callable[[Session], list[Event]]) -> list[dict[str, Any]]:
         """Commit `work`'s changes and events, then broadcast the events; returns them as messages."""
-        def job() -> list[dict[str, Any]]:
-            with self._unit_of_work() as db:
-                events = work(db)
-                db.flush()
-                return [event_message(e) for e in events]
+        def job(db: Session) -> list[dict[str, Any]]:
+            events = work(db)
+            db.flush()
+            return [event_message(e) for e in events]
 
-        messages = await self._call(job)
+        messages = await self.writer.run(job, urgent=True)
         for message in messages:
             self._deliver(message)
         return messages
@@ -110,15 +78,3 @@ class EventBus:
                 callback(message)
             except Exception:
                 log.exception("event bus: subscriber %r failed", callback)
-
-    def close(self) -> None:
-        def release() -> None:
-            if self._db is not None:
-                self._db.close()
-                self._db = None
-
-        if self.inline:
-            release()
-        else:
-            self._executor.submit(release)
-        self._executor.shutdown(wait=True)

@@ -1,12 +1,14 @@
-"""The event bus's own SQLite connection, tuned for many small commits on the event loop.
+"""The SQLite connection of the app's writer thread (the event bus's events, the tablets' answers:
+study_app.events.batch_writer), tuned for many small commits that a command waits for.
 
 - `synchronous=NORMAL` (in WAL mode): a commit is a write to the WAL without an fsync, ~0.1 ms
-  instead of ~3 ms. An application crash loses nothing; a power cut or OS crash may lose the
-  last moments of the log, never corrupt it. `STUDY_APP_EVENT_LOG_SQLITE_SYNCHRONOUS=full` opts out.
+  instead of ~3 ms, during which the writer holds SQLite's write lock. An application crash (even
+  kill -9) loses nothing acknowledged; a power cut or OS crash may lose the last moments, never
+  corrupt the database. `STUDY_APP_EVENT_LOG_SQLITE_SYNCHRONOUS=full` opts out.
 - `wal_autocheckpoint=0` on this connection, with a PASSIVE checkpoint every second on a thread of
   its own: copying the WAL back into the database (with an fsync of the database file) then never
-  runs inside a commit on the event loop, where it would hold up every socket, a Stop included.
-  The app's other connections keep SQLite's default automatic checkpoints.
+  runs inside a commit that a wizard's command waits for. The app's other connections keep
+  SQLite's default automatic checkpoints.
 """
 
 from __future__ import annotations

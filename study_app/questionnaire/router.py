@@ -139,17 +139,16 @@ def tablet_state(request: Request, db: DbSession) -> Response:
 
 
 def answer_writer_of(app: Any) -> BatchWriter:
-    """The one thread that stores the tablets' answers and submissions, created on first use."""
-    writer: BatchWriter | None = getattr(app.state, "tablet_writer", None)
-    if writer is None:
-        writer = app.state.tablet_writer = BatchWriter(
-            app.state.session_factory, name="tablet-writer", refusals=(QuestionnaireError, DeviceError, AnswerInvalid)
-        )
+    """The app's one writer thread (made with the wizard runtime), which batches the tablets' answers."""
+    writer: BatchWriter = app.state.db_writer
     return writer
 
 
-# The two tablet writes are async endpoints handing their database work to the batching writer:
+# The two tablet writes are async endpoints handing their database work to the app's writer thread:
 # no request thread, no pooled connection and no commit of its own per answer (see batch_writer).
+_REFUSALS = (QuestionnaireError, DeviceError, AnswerInvalid)  # answered as 4xx; the batch carries on
+
+
 @router.put("/api/tablet/responses/{response_id}/answers/{item_key}")
 async def put_answer(request: Request, response_id: DbId, item_key: str, body: AnswerIn) -> Response:
     token = request.cookies.get(TABLET_COOKIE)
@@ -162,8 +161,8 @@ async def put_answer(request: Request, response_id: DbId, item_key: str, body: A
                                        "value": answer.value["v"]}
 
     try:
-        participant_id, reply = await answer_writer_of(request.app).run(work)
-    except (QuestionnaireError, DeviceError, AnswerInvalid) as exc:  # AnswerInvalid is neither
+        participant_id, reply = await answer_writer_of(request.app).run(work, refusals=_REFUSALS)
+    except _REFUSALS as exc:
         return _tablet_error(exc)
     console_hub_of(request.app).notify(participant_id or 0, "answer")
     return JSONResponse(reply)
@@ -184,8 +183,8 @@ async def submit(request: Request, response_id: DbId, body: SubmitIn) -> Respons
 
     try:
         # alone: submit_response commits (and retries) by itself
-        participant_id, reply = await answer_writer_of(request.app).run(work, alone=True)
-    except (QuestionnaireError, DeviceError, AnswerInvalid) as exc:
+        participant_id, reply = await answer_writer_of(request.app).run(work, alone=True, refusals=_REFUSALS)
+    except _REFUSALS as exc:
         return _tablet_error(exc)
     console_hub_of(request.app).notify(participant_id or 0, "submitted")
     return JSONResponse(reply)

@@ -32,6 +32,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from starlette.websockets import WebSocket
 
 from study_app.clock import monotonic_ns
+from study_app.events.batch_writer import BatchWriter
 from study_app.events.bus import EventBus
 from study_app.robot.base import RobotAdapter, RobotState
 from study_app.robot.commands import (
@@ -121,16 +122,15 @@ class WizardRuntime:
     def __init__(
         self,
         *,
-        session_factory: sessionmaker[Session],
+        writer: BatchWriter,
         robot: RobotAdapter,
         auto_accept: AutoAccept | None = None,
-        inline_db: bool = False,
         heartbeat_timeout_s: float = 0.5,
         robot_id: str = "robot",
     ) -> None:
         if heartbeat_timeout_s <= 0:
             raise ValueError(f"heartbeat_timeout_s must be positive, got {heartbeat_timeout_s}")
-        self.bus = EventBus(session_factory, inline=inline_db)
+        self.bus = EventBus(writer)
         self.hub = Hub()
         self.robot = robot
         self.default_auto_accept = auto_accept or AutoAccept()
@@ -169,7 +169,6 @@ class WizardRuntime:
                 await task
         with contextlib.suppress(Exception):
             await self.robot.close()
-        self.bus.close()
 
     def _spawn(self, coroutine: Any) -> asyncio.Task[Any]:
         task = asyncio.get_running_loop().create_task(coroutine)
@@ -557,9 +556,9 @@ async def open_runtime(app: Any) -> AsyncIterator[WizardRuntime]:
     auto = AutoAccept(settings.auto_accept_threshold is not None, settings.auto_accept_threshold or 0.9,
                       settings.auto_accept_veto_ms)
     event_log = _event_log(settings)
-    runtime = WizardRuntime(session_factory=event_log.sessions if event_log else app.state.session_factory,
-                            robot=robot, auto_accept=auto,
-                            inline_db=event_log is not None,  # tuned SQLite commits are cheap enough inline
+    # The app's one writer thread: the bus's events and the tablets' answers (study_app.events.batch_writer).
+    app.state.db_writer = BatchWriter(event_log.sessions if event_log else app.state.session_factory)
+    runtime = WizardRuntime(writer=app.state.db_writer, robot=robot, auto_accept=auto,
                             heartbeat_timeout_s=settings.controller_heartbeat_timeout_s,
                             robot_id=settings.robot_id)
     await runtime.start()
@@ -596,7 +595,7 @@ def _last_pose(session_factory: sessionmaker[Session]) -> dict[str, float]:
 
 
 def _event_log(settings: Any) -> Any:
-    """The event bus's own tuned SQLite connection (see sqlite_log), or None to use the app's."""
+    """The writer thread's own tuned SQLite connection (see sqlite_log), or None to use the app's."""
     url = settings.resolved_database_url()
     if not url.startswith("sqlite") or settings.event_log_sqlite_synchronous == "full":
         return None

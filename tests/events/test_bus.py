@@ -1,23 +1,22 @@
 """The event bus persists first, then broadcasts: a subscriber always finds the event committed,
-in publish order, whether the bus writes inline or on its database thread."""
+in publish order."""
 
 from __future__ import annotations
 
 import asyncio
 from typing import Any
 
-import pytest
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from study_app.db import make_engine, make_session_factory
+from study_app.events.batch_writer import BatchWriter
 from study_app.events.bus import EventBus
 from study_app.events.models import Event
 from study_app.studies import service as studies
 
 
-@pytest.mark.parametrize("inline", [True, False])
-def test_subscribers_see_committed_events_in_order(db: Session, settings: Any, inline: bool) -> None:
+def test_subscribers_see_committed_events_in_order(db: Session, settings: Any) -> None:
     study = studies.create_study(db, design=studies.load_preset("paper"), actor="alice")
     engine = make_engine(settings.resolved_database_url())
     factory = make_session_factory(engine)
@@ -29,13 +28,10 @@ def test_subscribers_see_committed_events_in_order(db: Session, settings: Any, i
             seen.append((message["seq"], stored is not None and stored.type == message["type"]))
 
     async def main() -> None:
-        bus = EventBus(factory, inline=inline)
+        bus = EventBus(BatchWriter(factory))
         bus.subscribe(check_committed)
-        try:
-            await asyncio.gather(*(bus.publish(study_id=study.id, type=f"test.{i}", actor="t", payload={"i": i})
-                                   for i in range(20)))
-        finally:
-            bus.close()
+        await asyncio.gather(*(bus.publish(study_id=study.id, type=f"test.{i}", actor="t", payload={"i": i})
+                               for i in range(20)))
 
     asyncio.run(main())
     engine.dispose()
