@@ -154,11 +154,9 @@ async def put_answer(request: Request, response_id: DbId, item_key: str, body: A
     token = request.cookies.get(TABLET_COOKIE)
 
     def work(db: Session) -> tuple[int | None, dict[str, Any]]:
-        with db.no_autoflush:  # the batch's answers are flushed together, at its commit
-            device = pairing_service.require_paired(db, token, kind=service.TABLET)
-        answer = service.store_answer(db, device=device, response_id=response_id, item_key=item_key, given=body)
-        return device.participant_id, {"item": answer.item_key, "rev": answer.change_count + 1,
-                                       "value": answer.value["v"]}
+        participant_id, answer = service.store_tablet_answer(db, token=token, response_id=response_id,
+                                                             item_key=item_key, given=body)
+        return participant_id, {"item": answer.item_key, "rev": answer.change_count + 1, "value": answer.value["v"]}
 
     try:
         participant_id, reply = await answer_writer_of(request.app).run(work, refusals=_REFUSALS)

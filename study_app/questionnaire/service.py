@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from typing import Any
 
-from sqlalchemy import CursorResult, bindparam, select, update
+from sqlalchemy import CursorResult, and_, bindparam, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -312,17 +312,31 @@ def _answer_time(response: Response, answered_at_ms: int | None) -> datetime:
 # SQLAlchemy's cached compiled form of it).
 _ANSWER_OF_ITEM = select(Answer).where(Answer.response_id == bindparam("response_id"),
                                        Answer.item_key == bindparam("item_key"))
+# One query for a tablet's answer: its live pairing, its participant's response (held on PostgreSQL,
+# so that a submission cannot close it between the status check and the write) and the item's
+# stored answer, if any. Three round trips were a third of the writer's time.
+_TABLET_ANSWER = (
+    select(DevicePairing, Response, Answer)
+    .join(Response, and_(Response.id == bindparam("response_id"),
+                         Response.participant_id == DevicePairing.participant_id))
+    .outerjoin(Answer, and_(Answer.response_id == Response.id, Answer.item_key == bindparam("item_key")))
+    .where(DevicePairing.token_hash == bindparam("token_hash"), DevicePairing.revoked_at.is_(None),
+           DevicePairing.kind == TABLET, DevicePairing.paired_at.is_not(None))
+    .with_for_update(of=Response)
+)
+_LOOK_UP = object()  # _apply_answer's `stored` when the caller has not read the answer
 
 
 def _apply_answer(
-    db: Session, response: Response, instrument: Instrument, item_key: str, given: AnswerIn, *, flush: bool = True
+    db: Session, response: Response, instrument: Instrument, item_key: str, given: AnswerIn, *, flush: bool = True,
+    stored: Answer | None | object = _LOOK_UP,
 ) -> Answer:
     """Store one answer. `rev` makes resending harmless: a revision already stored changes nothing.
 
     change_count is the number of times the value was changed after the first answer (rev - 1).
     flush=False leaves the row to the caller's flush (one flush, and one INSERT of many rows, for a
     batch of answers); an answer added earlier in the same unflushed transaction is found in the
-    session.
+    session. `stored`: the item's stored answer (or None), when the caller has read it already.
     """
     value = validate_answer(instrument, item_key, given.value)
     at = _answer_time(response, given.answered_at_ms)
@@ -331,7 +345,9 @@ def _apply_answer(
     else:
         answer = next((a for a in db.new if isinstance(a, Answer) and a.response_id == response.id
                        and a.item_key == item_key), None)
-        if answer is None:
+        if answer is None and stored is not _LOOK_UP:
+            answer = stored
+        elif answer is None:
             with db.no_autoflush:
                 answer = db.scalar(_ANSWER_OF_ITEM, {"response_id": response.id, "item_key": item_key})
     if answer is None:
@@ -364,6 +380,28 @@ def store_answer(
     if response.status != "open":
         raise ResponseClosed("This questionnaire was submitted already; its answers cannot change.")
     return _apply_answer(db, response, get_instrument(response.instrument_id), item_key, given, flush=False)
+
+
+def store_tablet_answer(
+    db: Session, *, token: str | None, response_id: int, item_key: str, given: AnswerIn
+) -> tuple[int | None, Answer]:
+    """store_answer for the tablet's answer route, from its device token, in one query; returns the
+    participant's id and the answer. Refusals as require_paired and store_answer give them."""
+    row = None
+    if token:
+        with db.no_autoflush:  # the batch's earlier answers are flushed together, at its commit
+            row = db.execute(_TABLET_ANSWER, {"token_hash": pairing_service.hash_token(token),
+                                              "response_id": response_id, "item_key": item_key}).one_or_none()
+    if row is None:  # not paired, or not its participant's response: the two steps say which
+        device = pairing_service.require_paired(db, token, kind=TABLET)
+        return device.participant_id, store_answer(db, device=device, response_id=response_id,
+                                                   item_key=item_key, given=given)
+    device, response, stored = row
+    if response.status != "open":
+        raise ResponseClosed("This questionnaire was submitted already; its answers cannot change.")
+    answer = _apply_answer(db, response, get_instrument(response.instrument_id), item_key, given, flush=False,
+                           stored=stored)
+    return device.participant_id, answer
 
 
 def record_answer(
