@@ -27,8 +27,9 @@ def free_port() -> int:
 
 def prepare_paper_study(data_dir: Path, users: Mapping[str, str], password: str,
                         database_url: str | None = None) -> dict[str, int]:
-    """A migrated database with `users` (name -> role), the paper study and participant P01: the
-    data dir's SQLite file, or `database_url`, which must be an empty database.
+    """A migrated database with `users` (name -> role; each but an admin a member of the study in
+    that role), the paper study and participant P01: the data dir's SQLite file, or
+    `database_url`, which must be an empty database.
 
     Returns P01's block ids by condition code.
     """
@@ -37,6 +38,7 @@ def prepare_paper_study(data_dir: Path, users: Mapping[str, str], password: str,
     from study_app.db import make_engine, make_session_factory
     from study_app.migrate import upgrade
     from study_app.studies import service as studies
+    from study_app.studies.membership import add_member
 
     url = database_url or Settings(data_dir=data_dir).resolved_database_url()
     data_dir.mkdir(parents=True, exist_ok=True)
@@ -46,6 +48,10 @@ def prepare_paper_study(data_dir: Path, users: Mapping[str, str], password: str,
         for username, role in users.items():
             create_experimenter(db, username=username, password=password, role=role)
         study = studies.create_study(db, design=studies.load_preset("paper"), actor="bench")
+        for username, role in users.items():
+            if role != "admin":
+                add_member(db, study=study, username=username, role=role, actor=None)
+        db.commit()
         participant = studies.register_participant(db, study=study, actor="bench", code="P01")
         blocks = {b.condition.code: b.id for b in participant.blocks}
     engine.dispose()

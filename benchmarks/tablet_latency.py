@@ -73,7 +73,8 @@ async def run(base: str, pushes: int, answers: int) -> dict[str, float | int | s
     state_ms: list[float] = []
     for i in range(pushes + 10):
         sent = time.perf_counter_ns()
-        await console.post(f"{participant}/questionnaires", data={"moment": "block-1", "csrf_token": csrf})
+        await console.post(f"{participant}/questionnaires", data={"moment": "block-1", "csrf_token": csrf,
+                                                                 "override_reason": "benchmark: no block run"})
         while json.loads(await asyncio.wait_for(ws.recv(), 10)).get("reason") != "questionnaire":
             pass
         nudged = time.perf_counter_ns()

@@ -126,7 +126,8 @@ def paired_tablets(url: str, phase: str, count: int) -> list[Tablet]:
             devices.pair_to_participant(db, kind="tablet", code=device.code, study=study,
                                         participant=participant, actor="bench")
             opened = questionnaires.open_questionnaires(db, study=study, participant=participant,
-                                                        moment="block-1", actor="bench")
+                                                        moment="block-1", actor="bench",
+                                                        override_reason="benchmark: no block is run")
             response = opened.created[0]
             items = get_instrument(response.instrument_id).items
             tablets.append(Tablet(token, response.id, {item.key: 1 + (i + n) % 7 for n, item in enumerate(items)}))

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse, RedirectResponse, Response
+from fastapi.responses import FileResponse, JSONResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.middleware.sessions import SessionMiddleware
@@ -52,6 +52,12 @@ def _readable_validation_error(exc: RequestValidationError, shown_errors: int = 
     if len(errors) > shown_errors:
         parts.append(f"and {len(errors) - shown_errors} more")
     return "; ".join(parts) or "The request is not valid."
+
+
+def favicon() -> FileResponse:
+    """Browsers ask for /favicon.ico on pages without an icon link (the tablet's, the API docs)."""
+    return FileResponse(STATIC_DIR / "favicon.ico", media_type="image/x-icon",
+                        headers={"Cache-Control": "public, max-age=86400"})
 
 
 def install_error_handlers(app: FastAPI) -> None:
@@ -146,6 +152,7 @@ def create_app(settings: Settings | None = None, *, check_migrations: bool = Tru
     )
     app.add_middleware(SecurityHeaders, viser_port=settings.viser_port if settings.enable_viser else None)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+    app.add_api_route("/favicon.ico", favicon, methods=["GET"], include_in_schema=False)
     app.include_router(api_docs_router)
     app.include_router(auth_router)
     app.include_router(studies_router)

@@ -9,7 +9,7 @@ file and line; `line_at` finds the line of a validation error's location. The st
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -20,10 +20,24 @@ ModelT = TypeVar("ModelT", bound=BaseModel)
 
 
 class YamlError(ValueError):
-    def __init__(self, filename: str, line: int | None, message: str) -> None:
-        where = f"{filename}, line {line}" if line else filename
-        super().__init__(f"{where}: {message}")
-        self.filename, self.line, self.message = filename, line, message
+    """A file that cannot be used: `problems` lists every (line, message) found, the first also as
+    `line` and `message`. One line of text either way (the CLI prints it as is)."""
+
+    def __init__(self, filename: str, line: int | None, message: str, *,
+                 problems: list[tuple[int | None, str]] | None = None) -> None:
+        self.problems = problems or [(line, message)]
+        self.filename, self.line, self.message = filename, self.problems[0][0], self.problems[0][1]
+        if len(self.problems) == 1:
+            where = f"{filename}, line {self.line}" if self.line else filename
+            text = f"{where}: {self.message}"
+        else:
+            text = f"{filename}: {len(self.problems)} problems: " + "; ".join(
+                f"line {at}: {what}" if at else what for at, what in self.problems)
+        super().__init__(text)
+
+    def problem_lines(self) -> list[str]:
+        """Each problem on its own, "line 6: conditions.1.control_mode: ...", for a page to list."""
+        return [f"line {at}: {what}" if at else what for at, what in self.problems]
 
 
 class LineDict(dict[Any, Any]):
@@ -148,8 +162,39 @@ def load_yaml_model(source: str | Path, model: type[ModelT], *, filename: str | 
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        first = exc.errors()[0]
-        loc = tuple(first["loc"])
+        problems = validation_problems(exc, data)
+        raise YamlError(filename, problems[0][0], problems[0][1], problems=problems) from exc
+
+
+def validation_problems(exc: ValidationError, data: Any = None) -> list[tuple[int | None, str]]:
+    """Every problem of a validation error as (line in the YAML or None, "field: what is wrong"), in
+    plain words: no pydantic error codes, no links to its documentation."""
+    problems: list[tuple[int | None, str]] = []
+    for error in exc.errors(include_url=False):
+        loc = tuple(error["loc"])
         field = ".".join(str(part) for part in loc) or "(top level)"
-        more = f" (and {exc.error_count() - 1} more)" if exc.error_count() > 1 else ""
-        raise YamlError(filename, line_at(data, loc), f"{field}: {first['msg']}{more}") from exc
+        problems.append((line_at(data, loc), f"{field}: {pydantic_message(error)}"))
+    # In the file's order (pydantic's is the model's fields'); those without a line last.
+    return sorted(problems, key=lambda problem: (problem[0] is None, problem[0] or 0))
+
+
+def pydantic_message(error: Mapping[str, Any], *, unknown_field_hint: str = "check its spelling") -> str:
+    """One pydantic error in plain words, with the value given when it is short."""
+    kind, location = error["type"], error["loc"]
+    if kind == "missing":
+        return f"required field '{location[-1]}' is missing"
+    if kind == "extra_forbidden":
+        return f"unknown field '{location[-1]}' ({unknown_field_hint})"
+    message = str(error["msg"])
+    ctx = error.get("ctx") or {}
+    if kind == "too_short" and "min_length" in ctx:  # pydantic: "List should have at least 1 item after validation"
+        needed = ctx["min_length"]
+        return f"needs at least {needed} {'entry' if needed == 1 else 'entries'}, got {ctx.get('actual_length', 0)}"
+    if kind in ("value_error", "assertion_error"):  # our own validators' words, without pydantic's prefix
+        cause = ctx.get("error")
+        message = str(cause) if cause is not None else message.split(", ", 1)[-1]
+    given = error.get("input")
+    if isinstance(given, str | int | float | bool) or given is None:
+        shown = repr(given) if not isinstance(given, str) or len(given) <= 60 else repr(given[:57] + "...")
+        message += f" (got {shown})"
+    return message

@@ -42,6 +42,19 @@ def join_study(db: Session, study: Any, *usernames: str, role: str = "experiment
         add_member(db, study=study, username=username, role=role, actor=None)
 
 
+def end_blocks(db: Session, participant: Any, *periods: int) -> None:
+    """Mark blocks of a participant as run (every block without `periods`), as the wizard's
+    complete_block leaves them, so that their questionnaires may be given (tests about the tablet)."""
+    from study_app.clock import utcnow
+
+    for block in participant.blocks:
+        if not periods or block.period in periods:
+            block.status, block.ended_at = "completed", utcnow()
+    if all(b.status == "completed" for b in participant.blocks):
+        participant.status = "completed"
+    db.commit()
+
+
 # The dead-man heartbeat of a page that can move the robot (the server echoes it back as is).
 HEARTBEAT = '{"type":"heartbeat"}'
 

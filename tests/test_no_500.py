@@ -39,7 +39,8 @@ def _tablet_with_questionnaire(app, console: TestClient, csrf: str) -> tuple[Tes
     assert console.post("/studies/paper/participants/P01/tablet", follow_redirects=False,
                         data={"pairing_code": code.group(1) + code.group(2), "csrf_token": csrf}).status_code == 303
     assert console.post("/studies/paper/participants/P01/questionnaires", follow_redirects=False,
-                        data={"moment": "block-1", "csrf_token": csrf}).status_code == 303
+                        data={"moment": "block-1", "override_reason": "test: no block run",
+                              "csrf_token": csrf}).status_code == 303
     return tablet, tablet.get("/api/tablet/state").json()["response_id"]
 
 

@@ -90,7 +90,7 @@ def _pair_tablet_and_open_questionnaire(base: str, session: requests.Session, cs
     paired = session.post(f"{base}/studies/paper/participants/P01/tablet",
                           data={"pairing_code": code.group(1) + code.group(2), "csrf_token": csrf})
     pushed = session.post(f"{base}/studies/paper/participants/P01/questionnaires",
-                          data={"moment": "block-1", "csrf_token": csrf})
+                          data={"moment": "block-1", "override_reason": "test: no block run", "csrf_token": csrf})
     assert paired.ok and pushed.ok
     assert session.get(f"{base}/api/tablet/state").json()["state"] == "questionnaire"
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -79,3 +79,62 @@ def demographics_sentence(summary: dict[str, Any]) -> str:
             f" (M = {summary['age_mean']:.1f}, SD = {summary['age_sd']:.1f})."
         )
     return sentence
+
+
+ALL_GROUPS = "all"
+DEMOGRAPHICS_COLUMNS = ["variable", "category", "group", "n", "mean", "sd", "min", "max", "missing", "count",
+                        "percent"]
+
+
+def demographics_table(
+    demographics: pd.DataFrame,
+    *,
+    groups: Mapping[str, str | None] | None = None,
+    participant: str = "participant",
+) -> pd.DataFrame:
+    """The sample's characteristics, for everyone (group ``"all"``) and per between-subjects group.
+
+    Per numeric column (age) one row per group: ``n`` answered, ``mean``, ``sd``, ``min``, ``max``,
+    ``missing``. Per other column (gender, robot experience, occupation) one row per category and
+    group: ``count`` and ``percent`` of the group's participants, categories in their Categorical
+    order (else as they first appear), and a category "not stated" for blanks. ``groups`` maps
+    participant -> group (None: blank, counted in "all" only).
+    """
+    if participant not in demographics.columns:
+        raise ValueError(f"demographics lack the column '{participant}'")
+    people = demographics.reset_index(drop=True)
+    group_of = people[participant].astype(str).map(dict(groups or {}))
+    subsets = [(ALL_GROUPS, people)]
+    if groups is not None:
+        # Every group of the mapping, in its order, even one with nobody in these demographics (n = 0).
+        subsets += [(str(g), people[group_of == g]) for g in dict.fromkeys(v for v in groups.values() if v is not None)]
+    records: list[dict[str, Any]] = []
+    for column in [c for c in people.columns if c != participant]:
+        values = people[column]
+        numeric = pd.api.types.is_numeric_dtype(values) and not isinstance(values.dtype, pd.CategoricalDtype)
+        if numeric:
+            for group, subset in subsets:
+                present = pd.to_numeric(subset[column], errors="coerce").dropna()
+                records.append({
+                    "variable": column, "category": "", "group": group, "n": int(len(present)),
+                    "mean": float(present.mean()) if len(present) else np.nan,
+                    "sd": float(present.std(ddof=1)) if len(present) >= 2 else np.nan,
+                    "min": float(present.min()) if len(present) else np.nan,
+                    "max": float(present.max()) if len(present) else np.nan,
+                    "missing": int(len(subset) - len(present)),
+                })
+            continue
+        labels = values.astype("string").str.strip().mask(lambda v: v == "")
+        if isinstance(values.dtype, pd.CategoricalDtype):
+            categories = [str(c) for c in values.cat.categories if (labels == str(c)).any()]
+        else:
+            categories = [str(c) for c in pd.unique(labels.dropna())]
+        if labels.isna().any():
+            categories.append("not stated")
+        labels = labels.fillna("not stated")
+        for category in categories:
+            for group, subset in subsets:
+                count = int((labels.loc[subset.index] == category).sum())
+                records.append({"variable": column, "category": category, "group": group, "n": int(len(subset)),
+                                "count": count, "percent": 100 * count / len(subset) if len(subset) else np.nan})
+    return pd.DataFrame.from_records(records, columns=DEMOGRAPHICS_COLUMNS)

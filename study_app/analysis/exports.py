@@ -10,6 +10,7 @@ import os
 import re
 import tempfile
 from collections.abc import Iterable, Mapping, Sequence
+from html import unescape as html_unescape
 from pathlib import Path
 from typing import Any
 
@@ -34,12 +35,36 @@ def _csv_bytes(frame: pd.DataFrame) -> bytes:
     return frame.to_csv(index=False, float_format="%.17g", lineterminator="\n").encode("utf-8")
 
 
-def long_csv(tidy: pd.DataFrame, path: str | os.PathLike[str] | None = None) -> bytes:
-    """The tidy long table, one row per participant x condition x item."""
+def demographic_columns(demographics: pd.DataFrame | None, taken: Iterable[str]) -> pd.DataFrame:
+    """The demographics indexed by participant, one column each, renamed ``demographics_<name>`` where a
+    name is already ``taken`` by the table they join (a demographic called ``order``)."""
+    if demographics is None:
+        return pd.DataFrame(index=pd.Index([], name="participant"))
+    if "participant" not in demographics.columns:
+        raise ValueError("demographics need a 'participant' column")
+    taken = set(taken)
+    frame = demographics.set_index("participant")
+    frame.index = frame.index.astype(str)
+    return frame.rename(columns={c: f"demographics_{c}" for c in frame.columns if c in taken})
+
+
+def long_table(tidy: pd.DataFrame, demographics: pd.DataFrame | None = None) -> pd.DataFrame:
+    """The tidy long table, one row per participant x condition x item, then each participant's
+    demographic answers (repeated on their rows, as R's and SPSS's long layouts want them)."""
     missing = [column for column in TIDY_COLUMNS if column not in tidy.columns]
     if missing:
         raise ValueError(f"long export needs the tidy columns; missing {missing}")
-    return _emit(_csv_bytes(tidy[TIDY_COLUMNS]), path)
+    long = tidy[TIDY_COLUMNS]
+    extra = demographic_columns(demographics, TIDY_COLUMNS)
+    if extra.columns.empty:
+        return long
+    return long.join(extra, on="participant", how="left")
+
+
+def long_csv(tidy: pd.DataFrame, path: str | os.PathLike[str] | None = None, *,
+             demographics: pd.DataFrame | None = None) -> bytes:
+    """:func:`long_table` as CSV."""
+    return _emit(_csv_bytes(long_table(tidy, demographics)), path)
 
 
 def _variable(name: str) -> str:
@@ -53,8 +78,10 @@ def wide_variable(item: str, condition: str) -> str:
     return _variable(f"{item}_{condition}")
 
 
-def wide_table(tidy: pd.DataFrame, scores: pd.DataFrame | None = None) -> pd.DataFrame:
-    """One row per participant: order, then each item in each condition, then scale scores."""
+def wide_table(tidy: pd.DataFrame, scores: pd.DataFrame | None = None,
+               demographics: pd.DataFrame | None = None) -> pd.DataFrame:
+    """One row per participant: order, excluded, the demographic answers, then each item in each
+    condition, then scale scores."""
     conditions = list(pd.unique(tidy["condition"]))
     items = list(pd.unique(tidy["item"]))
     values = tidy.pivot_table(index="participant", columns=["item", "condition"], values="value",
@@ -66,16 +93,24 @@ def wide_table(tidy: pd.DataFrame, scores: pd.DataFrame | None = None) -> pd.Dat
         clash = values.columns[values.columns.duplicated()][0]
         raise ValueError(f"two item x condition pairs give the same wide column name {clash!r}; rename one")
     participants = tidy.drop_duplicates("participant").set_index("participant")[["order", "excluded"]]
-    wide = participants.join(values, how="left")
-    if scores is not None:
-        wide = wide.join(wide_scores_table(scores).set_index("participant"), how="left")
+    score_columns = wide_scores_table(scores).set_index("participant") if scores is not None else None
+    taken = {"participant", "order", "excluded", *values.columns,
+             *(score_columns.columns if score_columns is not None else [])}
+    extra = demographic_columns(demographics, taken)
+    wide = participants.join(extra, how="left") if not extra.columns.empty else participants
+    wide = wide.join(values, how="left")
+    if score_columns is not None:
+        clash = sorted(set(score_columns.columns) & set(wide.columns))
+        if clash:
+            raise ValueError(f"a scale and an item give the same wide column name {clash[0]!r}; rename one")
+        wide = wide.join(score_columns, how="left")
     return wide.reset_index()
 
 
 def wide_csv(tidy: pd.DataFrame, path: str | os.PathLike[str] | None = None,
-             scores: pd.DataFrame | None = None) -> bytes:
+             scores: pd.DataFrame | None = None, demographics: pd.DataFrame | None = None) -> bytes:
     """:func:`wide_table` as CSV."""
-    return _emit(_csv_bytes(wide_table(tidy, scores)), path)
+    return _emit(_csv_bytes(wide_table(tidy, scores, demographics)), path)
 
 
 def wide_scores_table(scores: pd.DataFrame) -> pd.DataFrame:
@@ -103,6 +138,25 @@ def _endpoint_labels(low: float, high: float) -> dict[float, str]:
     return {float(low): f"{low:g} (low)", float(high): f"{high:g} (high)"}
 
 
+def _categories(values: pd.Series) -> list[str] | None:
+    """A pandas Categorical's categories in their order (a choice question's); None for other text."""
+    if isinstance(values.dtype, pd.CategoricalDtype):
+        return [str(c) for c in values.cat.categories]
+    return None
+
+
+def _demographic_names(demographics: pd.DataFrame | None, wide: pd.DataFrame) -> dict[str, str]:
+    """Each demographic column's name -> its (possibly renamed) column in the wide table."""
+    if demographics is None:
+        return {}
+    names = {}
+    for column in demographics.columns:
+        if column == "participant":
+            continue
+        names[str(column)] = f"demographics_{column}" if f"demographics_{column}" in wide.columns else str(column)
+    return names
+
+
 def spss_sav(
     tidy: pd.DataFrame,
     path: str | os.PathLike[str] | None = None,
@@ -111,140 +165,247 @@ def spss_sav(
     item_text: Mapping[str, str] | None = None,
     value_labels: Mapping[float, str] | None = None,
     value_range: tuple[float, float] | None = None,
+    note: Sequence[str] | None = None,
+    item_ranges: Mapping[str, tuple[float, float]] | None = None,
+    score_labels: Mapping[str, str] | None = None,
+    demographics: pd.DataFrame | None = None,
+    demographic_text: Mapping[str, str] | None = None,
 ) -> bytes:
     """An SPSS .sav file in wide layout (one case per participant, as SPSS's repeated-measures GLM
     wants), with variable labels (item text and condition) and value labels.
 
-    ``value_labels`` label the response codes of every item (default: the endpoints, e.g.
-    "1 (low)" and "7 (high)"); the order variable is stored as numeric codes labelled with the
-    order names; ``excluded`` as 0/1 labelled no/yes.
+    ``value_labels`` label the response codes of every item (default: the endpoints of the item's
+    range in ``item_ranges``, else of ``value_range``, e.g. "1 (low)" and "7 (high)"); the order
+    variable is stored as numeric codes labelled with the order names; ``excluded`` as 0/1 labelled
+    no/yes. ``note`` (lines of at most 80 characters) becomes the file's document (SPSS:
+    DISPLAY DOCUMENTS), e.g. the seed and the allocation hash. ``score_labels`` (scale -> how it is scored) label the score variables.
+    Demographics follow ``excluded``: numbers as numbers, categories (a pandas Categorical: the
+    choice questions) as codes 1, 2, ... labelled with the categories in their order, other text as
+    text; ``demographic_text`` (column -> question) labels them.
     """
-    wide = wide_table(tidy, scores)
+    wide = wide_table(tidy, scores, demographics)
     conditions = list(pd.unique(tidy["condition"]))
     items = list(pd.unique(tidy["item"]))
     present = tidy["value"].dropna()
     low, high = value_range or ((float(present.min()), float(present.max())) if len(present) else (1.0, 7.0))
-    item_labels = {float(k): str(v) for k, v in (value_labels or _endpoint_labels(low, high)).items()}
 
     orders = [str(order) for order in pd.unique(wide["order"].dropna())]
     order_codes = {order: float(code) for code, order in enumerate(orders, start=1)}
-    frame = pd.DataFrame({"participant": wide["participant"].astype(str)})
-    frame["order"] = wide["order"].map(order_codes).astype("float64")
-    frame["excluded"] = wide["excluded"].astype("float64")
+    # Columns gathered first and made into one table: inserting hundreds one by one is slow.
+    columns: dict[str, pd.Series] = {"participant": wide["participant"].astype(str)}
+    columns["order"] = wide["order"].map(order_codes).astype("float64")
+    columns["excluded"] = wide["excluded"].astype("float64")
     labels: dict[str, str] = {"participant": "Participant code", "order": "Presentation order",
                               "excluded": "Excluded from analysis"}
     value_label_map: dict[str, dict[float, str]] = {
         "order": {code: order for order, code in order_codes.items()},
         "excluded": {0.0: "no", 1.0: "yes"},
     }
+    nominal = {"participant", "order", "excluded"}
+    for original, column in _demographic_names(demographics, wide).items():
+        values = wide[column]
+        labels[column] = (demographic_text or {}).get(original, original)
+        if isinstance(values.dtype, pd.CategoricalDtype) or not pd.api.types.is_numeric_dtype(values):
+            categories = _categories(values)
+            if categories is None:  # free text: kept as text
+                columns[column] = values.astype("object").where(values.notna(), "").astype(str)
+            else:
+                codes = {category: float(code) for code, category in enumerate(categories, start=1)}
+                columns[column] = values.astype("object").map(codes).astype("float64")
+                value_label_map[column] = {code: category for category, code in codes.items()}
+            nominal.add(column)
+        else:
+            columns[column] = values.astype("float64")
     for item in items:
+        low_item, high_item = (item_ranges or {}).get(item, (low, high))
+        labelled = ({float(k): str(v) for k, v in value_labels.items()} if value_labels
+                    else _endpoint_labels(low_item, high_item))
         for condition in conditions:
             name = wide_variable(item, condition)
-            frame[name] = wide[name].astype("float64")
+            columns[name] = wide[name].astype("float64")
             text = (item_text or {}).get(item, item)
             labels[name] = f"{text} [{condition}]"
-            value_label_map[name] = item_labels
+            value_label_map[name] = labelled
     if scores is not None:
         for scale in pd.unique(scores["scale"]):
             for condition in conditions:
                 name = wide_variable(scale, condition)
-                frame[name] = wide[name].astype("float64")
-                labels[name] = f"{scale} scale score (mean of items) [{condition}]"
-    measures = {name: "scale" for name in frame.columns if name not in ("participant", "order", "excluded")}
-    measures.update(participant="nominal", order="nominal", excluded="nominal")
+                columns[name] = wide[name].astype("float64")
+                how = (score_labels or {}).get(scale, "mean of items")
+                labels[name] = f"{scale} scale score ({how}) [{condition}]"
+    frame = pd.DataFrame(columns)
+    measures = {name: "nominal" if name in nominal else "scale" for name in frame.columns}
     with tempfile.TemporaryDirectory() as folder:
         target = Path(folder) / "study.sav"
         pyreadstat.write_sav(
             frame, str(target), column_labels=[labels[c] for c in frame.columns],
             variable_value_labels=value_label_map, variable_measure=measures,
+            note=list(note) if note is not None else None,
         )
         return _emit(target.read_bytes(), path)
 
 
 _LATEX_SPECIAL = {"&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_", "{": r"\{", "}": r"\}",
                   "~": r"\textasciitilde{}", "^": r"\textasciicircum{}", "\\": r"\textbackslash{}",
-                  apa.MINUS: "$-$", "–": "--", "×": r"$\times$"}
+                  apa.MINUS: "$-$", "–": "--", "×": r"$\times$",
+                  # The report's symbols, which LaTeX's default fonts do not have as text.
+                  "α": r"$\alpha$", "η": r"$\eta$", "ε": r"$\varepsilon$", "χ": r"$\chi$", "κ": r"$\kappa$",
+                  "²": r"\textsuperscript{2}", "≥": r"$\geq$", "≤": r"$\leq$", "·": r"$\cdot$"}
+
+
+# Two math groups side by side ("$-$$\alpha$") would open display math: "$$" between them goes.
+_ADJACENT_MATH = re.compile(r"(?<!\\)\$\$")
 
 
 def latex_escape(text: str) -> str:
     """Escape LaTeX's special characters in table text."""
-    return "".join(_LATEX_SPECIAL.get(char, char) for char in str(text))
+    return _ADJACENT_MATH.sub("", "".join(_LATEX_SPECIAL.get(char, char) for char in str(text)))
+
+
+# A table with more rows than this cannot float on one page: it becomes a longtable that breaks across
+# pages, its header repeated (the item statistics of a study with SUS and Godspeed run to hundreds).
+LONGTABLE_ROWS = 40
 
 
 def latex_table(headers: Sequence[str], rows: Iterable[Sequence[str]], *, caption: str, label: str,
-                note: str = "") -> str:
-    """A booktabs table; ``headers`` are LaTeX already (math allowed), cells are escaped text."""
-    body = "\n".join("    " + " & ".join(latex_escape(cell) for cell in row) + r" \\" for row in rows)
+                note: str = "", group_rows: Sequence[int] = (), align: str | None = None) -> str:
+    """A booktabs table; ``headers`` are LaTeX already (math allowed), cells are escaped text.
+
+    ``align`` is the tabular's column spec (default: the first column left, the others right).
+    ``group_rows`` start a new group (a scale): a little space above them. Wide tables get a
+    smaller font and tighter columns, so the report's widest (pairwise: 16 columns) fits a page;
+    long ones (over ``LONGTABLE_ROWS`` rows) are a ``longtable`` (``\\usepackage{longtable}``).
+    """
+    rows = list(rows)
+    starts = set(group_rows)
+    body = "\n".join(("    \\addlinespace\n" if index in starts and index > 0 else "")
+                     + "    " + " & ".join(latex_escape(cell) for cell in row) + r" \\"
+                     for index, row in enumerate(rows))
+    size = [] if len(headers) <= 8 else [r"  \footnotesize" if len(headers) <= 11 else r"  \scriptsize",
+                                         r"  \setlength{\tabcolsep}{3pt}"]
+    spec = align or "l" + "r" * (len(headers) - 1)
+    header = "    " + " & ".join(headers) + r" \\"
+    note_line = rf"\textit{{Note.}} {latex_escape(note)}" if note else ""
+    if len(rows) > LONGTABLE_ROWS:
+        lines = [
+            r"\begingroup", *size,
+            rf"\begin{{longtable}}{{{spec}}}",
+            rf"  \caption{{{latex_escape(caption)}}}\label{{{label}}} \\",
+            r"    \toprule", header, r"    \midrule", r"  \endfirsthead",
+            r"    \toprule", header, r"    \midrule", r"  \endhead",
+            r"    \bottomrule", r"  \endfoot",
+            body,
+            r"\end{longtable}",
+            *([rf"\par{{\footnotesize {note_line}}}\par"] if note else []),
+            r"\endgroup",
+        ]
+        return "\n".join(lines) + "\n"
     lines = [
         r"\begin{table}[htbp]",
         r"  \centering",
+        *size,
         rf"  \caption{{{latex_escape(caption)}}}",
         rf"  \label{{{label}}}",
-        rf"  \begin{{tabular}}{{l{'r' * (len(headers) - 1)}}}",
+        rf"  \begin{{tabular}}{{{spec}}}",
         r"    \toprule",
-        "    " + " & ".join(headers) + r" \\",
+        header,
         r"    \midrule",
         body,
         r"    \bottomrule",
         r"  \end{tabular}",
     ]
     if note:
-        lines.append(rf"  \par\smallskip\footnotesize\textit{{Note.}} {latex_escape(note)}")
+        lines.append(rf"  \par\smallskip\footnotesize{note_line}")
     lines.append(r"\end{table}")
     return "\n".join(lines) + "\n"
 
 
-def _p_plain(p: float) -> str:
-    text = apa.p_value(p)
-    return text[4:] if text.startswith("p = ") else text[2:]
+_GREEK = {"α": r"\alpha", "η": r"\eta", "ε": r"\varepsilon", "χ": r"\chi", "κ": r"\kappa"}
+_HEADER_PART = re.compile(r"<i>(.*?)</i>|<sub>(.*?)</sub>|(²)")
 
 
-def latex_tables(analysis: StudyAnalysis, path: str | os.PathLike[str] | None = None) -> bytes:
-    """Descriptives, reliability, rm ANOVA, mixed ANOVA and pairwise tables (booktabs, APA numbers).
+def latex_header(header: str) -> str:
+    r"""A report table header (HTML: ``<i>p</i><sub>GG</sub>``, ``<i>η</i>²<sub>p</sub>``) in LaTeX:
+    ``$p_{\mathrm{GG}}$``, ``$\eta^{2}_{\mathrm{p}}$``. Italics and subscripts become one math group."""
+    parts: list[str] = []
+    position = 0
+    for match in _HEADER_PART.finditer(header):
+        parts.append(latex_escape(html_unescape(header[position:match.start()])))
+        italic, subscript, squared = match.groups()
+        if italic is not None:
+            symbol = html_unescape(italic)
+            text = "".join(_GREEK.get(char, char) for char in symbol)
+            parts.append(f"${text}$" if len(symbol) == 1 else rf"$\mathit{{{text}}}$")
+        elif subscript is not None:
+            parts.append(rf"$_{{\mathrm{{{latex_escape(html_unescape(subscript))}}}}}$")
+        elif squared:
+            parts.append("$^{2}$")
+        position = match.end()
+    parts.append(latex_escape(html_unescape(header[position:])))
+    return _ADJACENT_MATH.sub("", "".join(parts))
 
-    Needs ``\\usepackage{booktabs}`` in the document.
+
+def latex_tables(
+    analysis: StudyAnalysis,
+    path: str | os.PathLike[str] | None = None,
+    *,
+    demographics: pd.DataFrame | None = None,
+    agreement: Mapping[str, Any] | None = None,
+) -> bytes:
+    """The report's tables (``report.report_tables``: the same rows, n, not-estimable reasons, GG/HF
+    columns and notes as the HTML report) as booktabs tables, followed by the report's notes.
+
+    Needs ``\\usepackage{booktabs}`` (and ``longtable`` for long tables) in the document.
     """
-    parts = ["% Generated by study_app.analysis; needs \\usepackage{booktabs}\n"]
-    desc_rows = [
-        [row.scale, row.condition, str(row.n), apa.number(row.mean), apa.number(row.sd), apa.number(row.median)]
-        for row in analysis.descriptives.itertuples()
-    ]
-    parts.append(latex_table(["Scale", "Condition", "$n$", "$M$", "$SD$", "$Mdn$"], desc_rows,
-                             caption="Scale scores by condition", label="tab:descriptives"))
-    rel_rows = [
-        [row.scale, row.group, str(row.k_items), str(row.n), apa.bounded(row.alpha),
-         f"[{apa.bounded(row.ci_low)}, {apa.bounded(row.ci_high)}]"]
-        for row in analysis.reliability.itertuples()
-    ]
-    parts.append(latex_table([r"Scale", "Responses", "$k$", "$n$", r"$\alpha$", r"95\% CI"], rel_rows,
-                             caption="Internal consistency (Cronbach's alpha, Feldt CI)", label="tab:reliability"))
-    anova_rows = [
-        [row.scale, apa.number(row.F), apa.degrees(row.df1), apa.degrees(row.df2), _p_plain(row.p),
-         apa.bounded(row.np2), apa.bounded(row.ges)]
-        for row in analysis.rm_anova.itertuples()
-    ]
-    parts.append(latex_table(["Scale", "$F$", "$df_1$", "$df_2$", "$p$", r"$\eta^2_p$", r"$\eta^2_G$"], anova_rows,
-                             caption="Repeated-measures ANOVA of each scale", label="tab:anova"))
-    if analysis.mixed_anova is not None and not analysis.mixed_anova.empty:
-        mixed_rows = [
-            [row.scale, row.source.replace(":", " × "), apa.number(row.F), apa.degrees(row.df1),
-             apa.degrees(row.df2), _p_plain(row.p), apa.bounded(row.np2), apa.bounded(row.ges)]
-            for row in analysis.mixed_anova.itertuples()
-        ]
-        parts.append(latex_table(["Scale", "Effect", "$F$", "$df_1$", "$df_2$", "$p$", r"$\eta^2_p$", r"$\eta^2_G$"],
-                                 mixed_rows, caption="Mixed ANOVA with presentation order between subjects",
-                                 label="tab:mixed"))
-    pair_rows = [
-        [row.scale, f"{row.a} − {row.b}", apa.number(row.mean_diff),
-         f"[{apa.number(row.ci_low)}, {apa.number(row.ci_high)}]", apa.number(row.t), apa.degrees(row.dof),
-         _p_plain(row.p_corr), apa.number(row.dz), apa.number(row.hedges_g)]
-        for row in analysis.pairwise.itertuples()
-    ]
-    parts.append(latex_table(["Scale", "Comparison", r"$M_\mathrm{diff}$", r"95\% CI", "$t$", "$df$",
-                              r"$p_\mathrm{corr}$", "$d_z$", "$g$"], pair_rows,
-                             caption="Pairwise comparisons (paired t-tests)", label="tab:pairwise",
-                             note=f"p corrected within each scale ({analysis.padjust})."))
+    from study_app.analysis.report import is_number_cell, report_tables
+
+    parts = ["% Generated by study_app.analysis; needs \\usepackage{booktabs} and, for tables of more than "
+             f"{LONGTABLE_ROWS} rows, \\usepackage{{longtable}}\n"]
+    for table in report_tables(analysis, demographics=demographics, agreement=agreement):
+        # Numbers right-aligned, text (scale names, reasons) left, as the HTML report sets them.
+        align = "".join("r" if all(is_number_cell(row[c]) or not row[c] for row in table.rows) and c else "l"
+                        for c in range(len(table.headers)))
+        parts.append(latex_table([latex_header(str(h)) for h in table.headers], table.rows, caption=table.title,
+                                 label=f"tab:{table.anchor}", note=table.note, group_rows=table.group_rows,
+                                 align=align))
+    if analysis.notes:
+        # The report's notes (not-estimable tests, small samples, who was left out) as comments: they
+        # travel with the tables without being typeset into a paper.
+        parts.append("\n".join(f"% Note: {note}" for note in analysis.notes) + "\n")
     return _emit("\n".join(parts).encode("utf-8"), path)
+
+
+def _demographic_rows(demographics: pd.DataFrame | None, text: Mapping[str, str]) -> list[str]:
+    """The codebook's rows for the demographic variables: name, type, question, coding."""
+    rows = []
+    for column in [c for c in (demographics.columns if demographics is not None else []) if c != "participant"]:
+        values = demographics[column]  # type: ignore[index]
+        question = str(text.get(column, "")).replace("|", "/")
+        categories = _categories(values)
+        if categories is not None:
+            coding = "; ".join(f"{code} = {label}" for code, label in enumerate(categories, start=1))
+            rows.append(f"| {column} | category | {question} | CSV: the label; .sav: {coding} |")
+        elif pd.api.types.is_numeric_dtype(values):
+            rows.append(f"| {column} | number | {question} | as answered |")
+        else:
+            rows.append(f"| {column} | text | {question} | as typed |")
+    return rows
+
+
+def _score_rules_text(analysis: StudyAnalysis) -> list[str]:
+    rules = {analysis.scoring.get(scale, "mean") for scale in analysis.scales}
+    lines = ["Per participant and condition, each scale's score by its rule (the `score` column of the "
+             "table below):", ""]
+    lines.append("- mean of items: the mean of the answered items, reverse-keyed items reversed first "
+                 "(low + high - answer); missing when fewer than half of the items were answered.")
+    if "sus" in rules:
+        lines.append("- SUS (Brooke, 1996): 2.5 x [sum over odd items of (answer - 1) + sum over even items of "
+                     "(5 - answer)], 0-100, from the answers as given; missing when any item is unanswered.")
+    if "tlx_raw" in rules:
+        lines.append("- raw NASA-TLX: the mean of the six 0-100 ratings; missing when any is unanswered. Each "
+                     "rating is also a one-item subscale of its own (`<scale>.<rating>`).")
+    lines += ["", "`n_items` is the number of answered items.", ""]
+    return lines
 
 
 def codebook(
@@ -253,9 +414,17 @@ def codebook(
     *,
     item_text: Mapping[str, str] | None = None,
     title: str = "Codebook",
+    demographics: pd.DataFrame | None = None,
+    demographic_text: Mapping[str, str] | None = None,
 ) -> bytes:
-    """A Markdown codebook: files, variables, scales and their items, coding of values."""
-    low, high = analysis.value_range
+    """A Markdown codebook: files, variables, scales and their items, how scores are made, coding of
+    values, the demographic variables."""
+    answers = analysis.answers if analysis.answers is not None else analysis.tidy
+    ranges = sorted({analysis.item_ranges.get(str(item), analysis.value_range) for item in pd.unique(answers["item"])})
+    value_range = (f"{ranges[0][0]:g} (low) to {ranges[0][1]:g} (high)" if len(ranges) == 1
+                   else "in the item's range (see Scales and items)")
+    demographic_rows = _demographic_rows(demographics, demographic_text or {})
+    demographic_names = [str(c) for c in (demographics.columns if demographics is not None else []) if c != "participant"]
     lines = [
         f"# {title}", "",
         f"{analysis.n_subjects} participants analysed, {analysis.n_excluded} excluded. "
@@ -268,27 +437,92 @@ def codebook(
         "| order | text | the participant's presentation order, conditions joined by '-' |",
         "| item | text | item code (see below) |",
         "| scale | text | scale the item belongs to |",
-        f"| value | number | response, {low:g} (low) to {high:g} (high); empty = not answered |",
-        "| excluded | true/false | participant excluded from the analysis |", "",
-        "## Wide table (`wide.csv`, `study.sav`)", "",
-        "One row per participant: `order`, `excluded`, then `<item>_<condition>` for every item and "
+        f"| value | number | the answer as given (reverse-keyed items not reversed), {value_range}; "
+        "empty = not answered |",
+        "| excluded | true/false | participant excluded from the analysis |",
+    ]
+    if demographic_names:
+        lines.append(f"| {', '.join(demographic_names)} | see Demographics | the participant's demographic "
+                     "answers, repeated on each of their rows |")
+    lines += [
+        "", "## Wide table (`wide.csv`, `study.sav`)", "",
+        "One row per participant: `order`, `excluded`, "
+        + ("the demographic variables, " if demographic_names else "")
+        + "then `<item>_<condition>` for every item and "
         "condition, then `<scale>_<condition>` scale scores. In the .sav file, `order` is coded "
         "1, 2, ... with value labels, and `excluded` 0 = no, 1 = yes.", "",
         "## Scale scores (`scale_scores.csv`)", "",
-        "Mean of a scale's answered items per participant and condition; missing when fewer than "
-        "half of the scale's items were answered. `n_items` is the number of answered items.", "",
+        *_score_rules_text(analysis),
         "## Scales and items", "",
-        "| scale | item | text |", "|---|---|---|",
+        "| scale | score | item | range | reverse-keyed | text |", "|---|---|---|---|---|---|",
     ]
+    reversed_items = set(analysis.reversed_items)
     for scale in analysis.scales:
         for item in analysis.items[scale]:
             text = (item_text or {}).get(item, "")
-            lines.append(f"| {scale} | {item} | {text.replace('|', '/')} |")
-    lines += ["", "## Missing values", "", "Empty cells (CSV) and system-missing (SPSS) mean not answered.", ""]
-    if analysis.orders:
-        lines += ["## Orders", ""] + [f"- {order}: {count} participants" for order, count in analysis.orders.items()]
+            item_low, item_high = analysis.item_ranges.get(item, analysis.value_range)
+            lines.append(f"| {scale} | {analysis.score_description(scale)} | {item} | {item_low:g}-{item_high:g} | "
+                         f"{'yes' if item in reversed_items else ''} | {text.replace('|', '/')} |")
+    if demographic_rows:
+        lines += ["", "## Demographics", "", "| variable | type | question | coding |", "|---|---|---|---|",
+                  *demographic_rows]
+    lines += ["", "## Missing values", "", "Empty cells (CSV) and system-missing (SPSS) mean not answered. Only "
+              "empty cells: a text such as `None` (no robot experience) is an answer, which pandas reads as "
+              "missing unless told otherwise: `pd.read_csv(path, keep_default_na=False, na_values=[''])`.", ""]
+    presentation = answers.drop_duplicates("participant")["order"].dropna().value_counts(sort=False)
+    if len(presentation):
+        lines += ["## Orders", ""] + [f"- {order}: {count} participants" for order, count in presentation.items()]
+        lines.append("")
+    if analysis.between_label not in (None, "order") and analysis.orders:
+        lines += [f"## Between factor of the mixed ANOVA: {analysis.between_label}", ""]
+        lines += [f"- {group}: {count} participants" for group, count in analysis.orders.items()]
         lines.append("")
     return _emit("\n".join(lines).encode("utf-8"), path)
+
+
+def allocation_summary(allocation: Mapping[str, Any]) -> str:
+    """One line naming the seed and the allocation hashes (the .tex header)."""
+    return (f"Seed {allocation['seed']}; allocation SHA-256 {allocation['sha256']} "
+            f"({len(allocation['document']['participants'])} participants); allocation table SHA-256 "
+            f"{allocation.get('table_sha256') or 'not yet drawn'}.")
+
+
+def allocation_note_lines(allocation: Mapping[str, Any]) -> list[str]:
+    """The seed and the allocation hashes as lines of at most 80 characters (an SPSS document's limit)."""
+    return [f"Seed {allocation['seed']}.",
+            f"Allocation SHA-256 ({len(allocation['document']['participants'])} participants, allocation.csv):",
+            str(allocation["sha256"]), "Allocation table SHA-256:",
+            str(allocation.get("table_sha256") or "not yet drawn")]
+
+
+def allocation_csv(allocation: Mapping[str, Any]) -> bytes:
+    """Who was allocated what: participant, slot, order (conditions joined by '-', as in long.csv), and
+    the study's seed and allocation hash on every row, so the file checks itself."""
+    frame = pd.DataFrame.from_records(
+        [{"participant": row["code"], "slot": row["slot"], "order": "-".join(row["order"]),
+          "seed": allocation["seed"], "allocation_sha256": allocation["sha256"]}
+         for row in allocation["document"]["participants"]],
+        columns=["participant", "slot", "order", "seed", "allocation_sha256"],
+    )
+    return _csv_bytes(frame)
+
+
+def _allocation_codebook(allocation: Mapping[str, Any]) -> str:
+    return "\n".join([
+        "", "## Allocation (`allocation.csv`)", "",
+        f"Seed: `{allocation['seed']}`. Allocation SHA-256: `{allocation['sha256']}`. "
+        f"Allocation table SHA-256: `{allocation.get('table_sha256') or 'not yet drawn'}`.", "",
+        "| variable | type | meaning |", "|---|---|---|",
+        "| participant | text | participant code (every registered participant, excluded ones too) |",
+        "| slot | integer | slot of the allocation table the participant was given (1 = first) |",
+        "| order | text | the participant's condition order, conditions joined by '-' |",
+        "| seed | integer | the study's seed, the same on every row |",
+        "| allocation_sha256 | text | the allocation hash, the same on every row |", "",
+        "The allocation hash is the SHA-256 of the canonical JSON (sorted keys, no spaces, UTF-8) of "
+        "`results.json`'s `allocation.document`: algorithm, seed, conditions, and per participant code the "
+        "slot and condition order. `study-app allocation --conditions ... --seed SEED` recomputes the slots' "
+        "orders from the seed.", "",
+    ])
 
 
 def export_formats(formats: Iterable[str]) -> list[str]:
@@ -309,11 +543,18 @@ def render_exports(
     demographics: pd.DataFrame | None = None,
     agreement: dict[str, Any] | None = None,
     item_text: Mapping[str, str] | None = None,
+    allocation: Mapping[str, Any] | None = None,
+    demographic_text: Mapping[str, str] | None = None,
 ) -> dict[str, bytes]:
     """Render the chosen formats in memory; returns file name -> bytes.
 
-    Formats: html, pdf (the report), csv (long.csv, wide.csv, scale_scores.csv), sav, tex,
-    codebook (codebook.md), json (the CLI contract's results.json).
+    The data files (long, wide, .sav) hold the answers as given and the ``demographics`` (one row
+    per participant; ``demographic_text``: column -> its question, for the .sav and the codebook).
+
+    Formats: html, pdf (the report), csv (long.csv, wide.csv, scale_scores.csv; allocation.csv
+    with ``allocation``), sav, tex, codebook (codebook.md), json (the CLI contract's results.json).
+    ``allocation`` (a study's seed and allocation hash, ``studies.service.allocation_record``) goes
+    into every format but html and pdf, which show it through ``design``.
     """
     import json
 
@@ -329,19 +570,34 @@ def render_exports(
         files["report.html"] = html.encode("utf-8")
     if "pdf" in formats and html is not None:
         files["report.pdf"] = render_pdf(html)
+    answers = analysis.answers if analysis.answers is not None else analysis.tidy
     if "csv" in formats:
-        files["long.csv"] = long_csv(analysis.tidy)
-        files["wide.csv"] = wide_csv(analysis.tidy, scores=analysis.scores)
+        files["long.csv"] = long_csv(answers, demographics=demographics)
+        files["wide.csv"] = wide_csv(answers, scores=analysis.scores, demographics=demographics)
         files["scale_scores.csv"] = scale_scores_csv(analysis.scores)
+        if allocation is not None:
+            files["allocation.csv"] = allocation_csv(allocation)
     if "sav" in formats:
-        files["study.sav"] = spss_sav(analysis.tidy, scores=analysis.scores, item_text=item_text,
-                                      value_range=analysis.value_range)
+        files["study.sav"] = spss_sav(answers, scores=analysis.scores, item_text=item_text,
+                                      value_range=analysis.value_range,
+                                      note=allocation_note_lines(allocation) if allocation is not None else None,
+                                      item_ranges=analysis.item_ranges,
+                                      score_labels={s: analysis.score_description(s) for s in analysis.scales},
+                                      demographics=demographics, demographic_text=demographic_text)
     if "tex" in formats:
-        files["tables.tex"] = latex_tables(analysis)
+        files["tables.tex"] = latex_tables(analysis, demographics=demographics, agreement=agreement)
+        if allocation is not None:
+            files["tables.tex"] = f"% {allocation_summary(allocation)}\n".encode() + files["tables.tex"]
     if "codebook" in formats:
-        files["codebook.md"] = codebook(analysis, item_text=item_text, title=f"{title}: codebook")
+        files["codebook.md"] = codebook(analysis, item_text=item_text, title=f"{title}: codebook",
+                                        demographics=demographics, demographic_text=demographic_text)
+        if allocation is not None:
+            files["codebook.md"] += _allocation_codebook(allocation).encode("utf-8")
     if "json" in formats:
-        files["results.json"] = json.dumps(analysis.to_json_dict(), indent=2, allow_nan=False).encode("utf-8")
+        results = analysis.to_json_dict()
+        if allocation is not None:
+            results["allocation"] = dict(allocation)
+        files["results.json"] = json.dumps(results, indent=2, allow_nan=False).encode("utf-8")
     return files
 
 
@@ -367,15 +623,17 @@ def write_exports(
     demographics: pd.DataFrame | None = None,
     agreement: dict[str, Any] | None = None,
     item_text: Mapping[str, str] | None = None,
+    demographic_text: Mapping[str, str] | None = None,
 ) -> dict[str, Path]:
     """:func:`render_exports`, written into ``out_dir`` (created if needed); returns name -> path."""
     files = render_exports(analysis, formats=formats, title=title, design=design, demographics=demographics,
-                           agreement=agreement, item_text=item_text)
+                           agreement=agreement, item_text=item_text, demographic_text=demographic_text)
     return write_files(files, out_dir)
 
 
 __all__ = [
-    "EXPORT_FORMATS", "codebook", "export_formats", "latex_escape", "latex_table", "latex_tables", "long_csv", "scale_scores_csv",
+    "EXPORT_FORMATS", "allocation_csv", "allocation_note_lines", "allocation_summary", "codebook", "demographic_columns", "export_formats",
+    "latex_escape", "latex_header", "latex_table", "latex_tables", "long_csv", "long_table", "scale_scores_csv",
     "render_exports", "spss_sav", "wide_csv", "wide_scores_table", "wide_table", "wide_variable", "write_exports",
     "write_files",
 ]

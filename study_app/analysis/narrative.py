@@ -27,6 +27,29 @@ def _significant(p: float) -> bool:
     return not math.isnan(p) and p < SIGNIFICANCE
 
 
+def scoring_sentence(analysis: StudyAnalysis) -> str:
+    """How the scores were made: item means, and SUS's and NASA-TLX's own formulas where used."""
+    by_rule: dict[str, list[str]] = {}
+    for scale in analysis.scales:
+        by_rule.setdefault(analysis.scoring.get(scale, "mean"), []).append(scale)
+    if set(by_rule) <= {"mean"}:
+        return "Each scale score was computed by averaging the responses to the scale's items."
+    parts = []
+    means = [scale for scale in by_rule.get("mean", []) if len(analysis.items[scale]) > 1]
+    single = [scale for scale in by_rule.get("mean", []) if len(analysis.items[scale]) == 1]
+    if means:
+        parts.append(f"the scores of {_join(means)} were the means of their items")
+    if single:
+        parts.append(f"{_join(single)} {'were single items' if len(single) > 1 else 'was a single item'}")
+    if "sus" in by_rule:
+        parts.append(f"{_join(by_rule['sus'])} was scored as the System Usability Scale (odd items minus 1, "
+                     "5 minus even items, summed and multiplied by 2.5: 0 to 100)")
+    if "tlx_raw" in by_rule:
+        parts.append(f"{_join(by_rule['tlx_raw'])} as the raw NASA-TLX (the mean of the six 0-100 ratings)")
+    text = "; ".join(parts)
+    return text[0].upper() + text[1:] + "."
+
+
 def reliability_sentence(analysis: StudyAnalysis) -> str:
     pooled = analysis.reliability[analysis.reliability["group"] == "pooled"]
     if pooled.empty:
@@ -34,9 +57,8 @@ def reliability_sentence(analysis: StudyAnalysis) -> str:
     parts = [f"α = {apa.bounded(row.alpha)} for {row.scale}" for row in pooled.itertuples()]
     below = [row.scale for row in pooled.itertuples() if row.alpha < analysis.threshold]
     single = [s for s in analysis.scales if s not in set(pooled["scale"])]
-    sentence = (
-        "Each scale score was computed by averaging the responses to the scale's items. "
-        f"Internal consistency (Cronbach's alpha over all responses) was {_join(parts)}; "
+    sentence = scoring_sentence(analysis) + (
+        f" Internal consistency (Cronbach's alpha over all responses) was {_join(parts)}; "
     )
     if below:
         sentence += f"{_join(below)} fell below the commonly used {analysis.threshold:g} level of reliability."

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import io
 import re
+import textwrap
 from collections.abc import Mapping, Sequence
 
 import matplotlib
@@ -36,6 +37,27 @@ def _colour(index: int) -> str:
     return CONDITION_COLOURS[index % len(CONDITION_COLOURS)]
 
 
+def scale_label(name: str) -> str:
+    """A scale's axis label: ``comfort`` -> "Comfort"; ``nasa_tlx.workload.mental_demand`` -> "Mental
+    demand" over "nasa_tlx" (scales of several instruments are named instrument.scale[.subscale]).
+    Long names wrap, so that eight scales side by side do not run into each other."""
+    parts = name.split(".")
+    label = textwrap.fill(parts[-1].replace("_", " ").capitalize(), 14)
+    return f"{label}\n{parts[0]}" if len(parts) > 1 else label
+
+
+def _rating_axis(ax: Axes, low: float, high: float, *, label: bool = True) -> None:
+    """Limits and ticks for a score range: every point of a short rating scale, tens for 0-100."""
+    span = high - low
+    margin = 0.05 * span if span > 10 else 0.3
+    ax.set_ylim(low - margin, high + margin)
+    step = 1 if span <= 10 else (10 if span <= 100 else float(np.ceil(span / 10)))
+    ax.set_yticks(np.arange(low, high + step / 2, step))
+    if label:
+        ax.set_ylabel(f"Score ({low:g} = low, {high:g} = high)" if span > 10 else
+                      f"Rating ({low:g} = low, {high:g} = high)")
+
+
 def plot_scale_ratings(
     scores: pd.DataFrame,
     *,
@@ -56,7 +78,8 @@ def plot_scale_ratings(
     """
     scales = list(scales or pd.unique(scores[scale]))
     conditions = list(conditions or pd.unique(scores[within]))
-    ax = _new_axes(ax, (1.9 * len(scales) + 1.5, 3.8))
+    # At most 10 inches wide: a page's width, so many scales get narrower boxes, not smaller text.
+    ax = _new_axes(ax, (min(1.9 * len(scales) + 1.5, 10.0), 3.8))
     rng = np.random.default_rng(seed)
     width = 0.8 / len(conditions)
     for c_index, condition in enumerate(conditions):
@@ -77,11 +100,8 @@ def plot_scale_ratings(
             shown = values if len(values) <= MAX_POINTS_PER_BOX else rng.choice(values, MAX_POINTS_PER_BOX, replace=False)
             jitter = rng.uniform(-width * 0.25, width * 0.25, size=len(shown))
             ax.scatter(position + jitter, shown, s=14, color=colour, alpha=0.75, linewidths=0, zorder=3)
-    ax.set_xticks(range(len(scales)), [name.capitalize() for name in scales])
-    low, high = value_range
-    ax.set_ylim(low - 0.3, high + 0.3)
-    ax.set_yticks(np.arange(low, high + 1))
-    ax.set_ylabel(f"Rating ({low:g} = low, {high:g} = high)")
+    ax.set_xticks(range(len(scales)), [scale_label(name) for name in scales])
+    _rating_axis(ax, *value_range)
     ax.grid(axis="y", alpha=0.3)
     ax.set_axisbelow(True)
     ax.legend(handles=[Patch(facecolor=_colour(i), alpha=0.6, label=c) for i, c in enumerate(conditions)],
@@ -167,8 +187,10 @@ def plot_order_interaction(
     ax.set_xticks(x, conditions)
     ax.set_xlim(-0.4, len(conditions) - 0.6)
     if value_range is not None:
-        ax.set_ylim(value_range[0] - 0.3, value_range[1] + 0.3)
-    ax.set_title(scale_name.capitalize(), fontsize=10)
+        _rating_axis(ax, *value_range, label=False)
+    parts = scale_name.split(".")
+    title = parts[-1].replace("_", " ").capitalize() + (f" · {parts[0]}" if len(parts) > 1 else "")
+    ax.set_title(title, fontsize=10 if len(title) <= 24 else 8)
     ax.set_ylabel("Mean (95% CI)")
     ax.grid(axis="y", alpha=0.3)
     ax.legend(title=between, fontsize=7, title_fontsize=7, frameon=False, loc="lower left")
@@ -182,15 +204,29 @@ def order_interaction_figure(
     conditions: Sequence[str],
     value_range: tuple[float, float] | None = (1, 7),
     between: str = "order",
+    columns: int = 4,
 ) -> Figure:
-    """A row of :func:`plot_order_interaction` panels, one per scale."""
-    figure = Figure(figsize=(3.0 * len(scales), 3.2), layout="constrained")
-    axes = figure.subplots(1, len(scales), sharey=True, squeeze=False)[0]
-    for ax, scale_name in zip(axes, scales, strict=True):
+    """:func:`plot_order_interaction` panels, one per scale, ``columns`` to a row (sharing the y axis)."""
+    n_columns = min(columns, len(scales))
+    n_rows = -(-len(scales) // n_columns)
+    figure = Figure(figsize=(3.0 * n_columns, 3.2 * n_rows), layout="constrained")
+    grid = figure.subplots(n_rows, n_columns, sharey=True, squeeze=False)
+    axes = list(grid.flat)
+    for index, (ax, scale_name) in enumerate(zip(axes, scales, strict=False)):
         plot_order_interaction(scores, scale_name=scale_name, conditions=conditions,
                                value_range=value_range, between=between, ax=ax)
-        if ax is not axes[0]:
+        if index % n_columns:
             ax.set_ylabel("")
+    for ax in axes[len(scales):]:
+        ax.set_visible(False)
+    # One legend for the figure, below the panels: group names (a demographics answer) can be long.
+    handles, labels = axes[0].get_legend_handles_labels()
+    for ax in axes[:len(scales)]:
+        if ax.get_legend() is not None:
+            ax.get_legend().remove()
+    if handles:
+        figure.legend(handles, labels, title=between, loc="outside lower center", ncols=min(len(labels), 4),
+                      fontsize=8, title_fontsize=8, frameon=False)
     return figure
 
 

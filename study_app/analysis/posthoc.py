@@ -54,6 +54,32 @@ def rank_biserial(differences: np.ndarray) -> float:
     return float((positive - negative) / (positive + negative))
 
 
+# Up to this many pairs SciPy's two-sided Wilcoxon p is exact: over all 2^n sign flips (a permutation
+# test where ties or zeros make its table inexact). SciPy runs that test one flip at a time (1.3 s for 12
+# pairs with ties; SUS and TLX scores tie often), so it is computed here at once, to the same value.
+EXACT_WILCOXON_MAX_N = 13
+
+
+def wilcoxon_signed_rank(differences: np.ndarray) -> tuple[float, float]:
+    """(W, two-sided p) of the Wilcoxon signed-rank test as ``scipy.stats.wilcoxon(d)`` gives them:
+    zeros dropped from the ranks (Wilcoxon's method), W = min(R+, R-); for n <= 13 the exact p over
+    all 2^n sign flips (mid-ranks for ties), above that SciPy's own (normal approximation with ties)."""
+    d = np.asarray(differences, dtype="float64")
+    if d.size > EXACT_WILCOXON_MAX_N:
+        result = stats.wilcoxon(d)
+        return float(result.statistic), float(result.pvalue)
+    nonzero = d != 0
+    ranks = np.zeros_like(d)
+    ranks[nonzero] = stats.rankdata(np.abs(d[nonzero]))
+    r_plus, r_minus = float(ranks[d > 0].sum()), float(ranks[d < 0].sum())
+    flips = (np.arange(2 ** d.size)[:, None] >> np.arange(d.size)) & 1  # every sign pattern, one per row
+    null = flips @ ranks  # R+ under each pattern (a zero has rank 0 either way)
+    gamma = abs(np.finfo("float64").eps * 100 * r_plus)  # SciPy's tolerance for equal statistics
+    less = np.count_nonzero(null <= r_plus + gamma) / null.size
+    greater = np.count_nonzero(null >= r_plus - gamma) / null.size
+    return min(r_plus, r_minus), float(min(1.0, 2 * min(less, greater)))
+
+
 def _compare_pair(a: np.ndarray, b: np.ndarray, ci: float) -> dict[str, Any]:
     """One pair's tests; a statistic that cannot be estimated is NaN with its reason, never inf."""
     differences = a - b
@@ -81,9 +107,8 @@ def _compare_pair(a: np.ndarray, b: np.ndarray, ci: float) -> dict[str, Any]:
         if a.std(ddof=1) + b.std(ddof=1) > 0:  # d_av's denominator: the conditions' own SDs
             result["hedges_g"] = float(pg.compute_effsize(a, b, paired=True, eftype="hedges"))
         if np.any(differences != 0):
-            signed_rank = stats.wilcoxon(a, b)
-            result.update(wilcoxon_W=float(signed_rank.statistic), wilcoxon_p=float(signed_rank.pvalue),
-                          rank_biserial=rank_biserial(differences))
+            w, p = wilcoxon_signed_rank(differences)
+            result.update(wilcoxon_W=w, wilcoxon_p=p, rank_biserial=rank_biserial(differences))
         else:
             result["wilcoxon_reason"] = ALL_DIFFERENCES_ZERO
     return result

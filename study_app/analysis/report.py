@@ -7,6 +7,7 @@ external assets) and that page as a PDF (:func:`render_pdf`, WeasyPrint).
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import metadata
@@ -18,7 +19,12 @@ from jinja2 import Environment
 from markupsafe import Markup
 
 from study_app.analysis import apa
-from study_app.analysis.descriptives import demographics_sentence, demographics_summary
+from study_app.analysis.descriptives import (
+    ALL_GROUPS,
+    demographics_sentence,
+    demographics_summary,
+    demographics_table,
+)
 from study_app.analysis.narrative import CORRECTION_NAMES, not_estimable, results_paragraphs
 from study_app.analysis.plots import (
     figure_svg,
@@ -29,9 +35,100 @@ from study_app.analysis.plots import (
 from study_app.analysis.report_template import REPORT_TEMPLATE
 from study_app.analysis.study import SS_TYPE_NAMES, StudyAnalysis
 
-__all__ = ["render_html_report", "render_pdf", "report_figures"]
+__all__ = ["render_html_report", "render_pdf", "report_figures", "report_tables"]
+
+# ---------------------------------------------------------------- page layout of the PDF
+# The template's @page rules: A4, 15 mm side margins, tables at TABLE_FONT_PT (7.5 pt, the template's
+# "tight", when even a landscape page is narrow for them). A table goes on a landscape page when its
+# estimated width exceeds the portrait text width; tests/reports/test_pdf_layout.py checks the pages.
+PORTRAIT_WIDTH_MM = 210 - 2 * 15
+LANDSCAPE_WIDTH_MM = 297 - 2 * 15
+TABLE_FONT_PT = 8.5
+_PT_MM = 25.4 / 72
+_CHAR_EM = 0.62  # DejaVu Serif: digits are 0.64 em wide, lower-case letters about 0.6 em
+_PADDING_EM = 0.8  # 0.4 em each side of a cell (the template's td padding)
+_TEXT_CELL_CHARS = 16  # a text cell gets about this many characters per line before it wraps
+
+_NUMBER = r"[<>]?[ \u00a0]?[−-]?(?:\d+(?:\.\d+)?|\.\d+)"
+# Numbers, CIs "[a, b]", ranges "a–b", counts "9 (64%)", "–" for missing.
+_NUMBER_ONLY = re.compile(rf"(?:{_NUMBER}|[ \u00a0,\[\]()–%])+")
+# Spaces that must not break a line: around a relation ("p < .001", "F(2, 26) = 3.10", "n = 14": no
+# line ends or starts with one), and after the comma between two numbers ("F(2, 26)", "[0.61, 1.43]").
+_UNBREAKABLE_SPACES = [
+    (re.compile(r"(?<=[=<>≤≥]) | (?=[=<>≤≥])"), "\u00a0"),
+    (re.compile(r"(?<=\d,) (?=[−-]?[\d.])"), "\u00a0"),
+]
+
+
+# A statistic in running text after keep_numbers: a run without ordinary spaces that holds a digit and
+# a place a line could break (".", a no-break space, a minus or dash), at most 24 characters (a hash
+# may still wrap). Pango breaks ".001" after its point, so such runs go in a nowrap span.
+_STATISTIC = re.compile(r"[^ \n\t]*\d[^ \n\t]*")
+_BREAKABLE_INSIDE = re.compile(r"[.\u00a0−–/]")
+_STATISTIC_MAX_CHARS = 24
+
+
+def keep_numbers(text: str) -> str:
+    """``text`` with no-break spaces inside its statistics, so no line ends inside one ("p < .001").
+    Markup (a header with <i>n</i>) keeps its tags: only the text between them changes."""
+    if isinstance(text, Markup):
+        parts = re.split(r"(<[^>]*>)", str(text))
+        return Markup("".join(part if part.startswith("<") else keep_numbers(part) for part in parts))
+    for pattern, replacement in _UNBREAKABLE_SPACES:
+        text = pattern.sub(replacement, text)
+    return text
+
+
+def wrap_numbers(text: str) -> Markup:
+    """Running text as HTML whose statistics ("p < .001", ".105", "F(2, 26) = 3.10") are unbreakable
+    spans (``span.num``, white-space: nowrap); everything else escaped as is."""
+    text = keep_numbers(str(text))
+    parts: list[Markup | str] = []
+    position = 0
+    for match in _STATISTIC.finditer(text):
+        token = match.group()
+        if len(token) > _STATISTIC_MAX_CHARS or not _BREAKABLE_INSIDE.search(token.rstrip(".,;:)")):
+            continue
+        parts += [text[position:match.start()], Markup('<span class="num">{}</span>').format(token)]
+        position = match.end()
+    parts.append(text[position:])
+    return Markup("").join(parts)
+
+
+def is_number_cell(text: str) -> bool:
+    """Whether a table cell holds only numbers (".105", "< .001", "[0.61, 1.43]", "1.00–7.00", "–"):
+    such a cell never wraps (a text cell is the template's ``td.text``)."""
+    return bool(text) and _NUMBER_ONLY.fullmatch(text) is not None
+
+
+def _longest_word(text: str) -> int:
+    """The longest run a line cannot break inside: words, split after hyphens too."""
+    return max((len(word) for word in re.split(r"\s+|(?<=-)", text)), default=0)
+
+
+def estimated_width_mm(headers: Sequence[Markup | str], rows: Sequence[Sequence[str]],
+                       font_pt: float = TABLE_FONT_PT) -> float:
+    """The width a table needs at ``font_pt``: per column its widest number cell (which never wraps),
+    or the longest word of its text (which wraps after about _TEXT_CELL_CHARS characters)."""
+    total_chars = 0.0
+    for column, header in enumerate(headers):
+        plain = re.sub(r"<[^>]+>", "", str(header))
+        chars = _longest_word(plain)
+        for row in rows:
+            cell = row[column] if column < len(row) else ""
+            if is_number_cell(cell):
+                chars = max(chars, len(cell))
+            else:
+                chars = max(chars, _longest_word(cell), min(len(cell), _TEXT_CELL_CHARS))
+        total_chars += chars + _PADDING_EM / _CHAR_EM
+    return total_chars * _CHAR_EM * font_pt * _PT_MM
+
 
 _ENVIRONMENT = Environment(autoescape=True, trim_blocks=True, lstrip_blocks=True)
+_ENVIRONMENT.filters["keep_numbers"] = keep_numbers
+_ENVIRONMENT.filters["wrap_numbers"] = wrap_numbers
+_ENVIRONMENT.tests["number_cell"] = is_number_cell
+_ENVIRONMENT.tests["sha256"] = lambda value: re.fullmatch(r"[0-9a-f]{64}", str(value)) is not None  # monospace
 _TEMPLATE = _ENVIRONMENT.from_string(REPORT_TEMPLATE)
 
 
@@ -46,6 +143,15 @@ class Table:
     note: str = ""
     anchor: str = ""
     group_rows: list[int] = field(default_factory=list)  # rows that start a new scale (ruled)
+
+    @property
+    def page(self) -> str:
+        """The table block's classes for the PDF: "" (portrait), "wide" (on a landscape page), or
+        "wide tight" (landscape and a smaller font)."""
+        width = estimated_width_mm(self.headers, self.rows)
+        if width <= PORTRAIT_WIDTH_MM:
+            return ""
+        return "wide" if width <= LANDSCAPE_WIDTH_MM else "wide tight"
 
 
 def _i(text: str) -> Markup:
@@ -75,6 +181,55 @@ def _statistic_cell(value: float, row: Any, key: str = "reason", digits: int = 2
 
 
 COMPLETE_CASES = "n = participants with a score in every condition (complete cases)"
+
+
+def _demographic_groups(analysis: StudyAnalysis) -> dict[str, str | None] | None:
+    """Participant -> between group when the report has a mixed ANOVA, else None (one column only)."""
+    return dict(analysis.between_values) if analysis.between_label is not None else None
+
+
+def demographic_rows(table: pd.DataFrame, groups: Sequence[str]) -> list[list[str]]:
+    """The rows of the sample table (from ``descriptives.demographics_table``): per number M (SD), range
+    and missing; per category "count (percent %)"; one cell per group, "all" first."""
+    rows: list[list[str]] = []
+    for variable in pd.unique(table["variable"]):
+        part = table[table["variable"] == variable]
+        name = str(variable).replace("_", " ").capitalize()
+        if (part["category"] == "").all():
+            by_group = part.set_index("group")
+            rows.append([name, "M (SD)", *[f"{apa.number(by_group.loc[g, 'mean'], 1)} ({apa.number(by_group.loc[g, 'sd'], 1)})"
+                                           for g in groups]])
+            rows.append(["", "Range", *[f"{apa.number(by_group.loc[g, 'min'], 0)}–{apa.number(by_group.loc[g, 'max'], 0)}"
+                                        for g in groups]])
+            if by_group["missing"].sum():
+                rows.append(["", "Not stated", *[str(int(by_group.loc[g, "missing"])) for g in groups]])
+            continue
+        for index, category in enumerate(pd.unique(part["category"])):
+            cells = part[part["category"] == category].set_index("group")
+            rows.append([name if index == 0 else "", str(category),
+                         *[f"{int(cells.loc[g, 'count'])} ({apa.number(cells.loc[g, 'percent'], 0)}%)" for g in groups]])
+    return rows
+
+
+def _demographics_table(analysis: StudyAnalysis, demographics: pd.DataFrame, number: int) -> Table | None:
+    """The sample: n, age M (SD) and range, and counts per category of every demographic answer."""
+    groups = _demographic_groups(analysis)
+    table = demographics_table(demographics, groups=groups)
+    if table.empty:
+        return None
+    names = [ALL_GROUPS, *(analysis.orders if groups is not None else [])]
+    group_of = [(groups or {}).get(str(p)) for p in demographics["participant"]]
+    counts = {ALL_GROUPS: len(demographics), **{g: group_of.count(g) for g in names[1:]}}
+    headers: list[Markup | str] = ["Characteristic", "", Markup("All (<i>n</i> = {})").format(counts[ALL_GROUPS])]
+    headers += [Markup("{} (<i>n</i> = {})").format(g, counts[g]) for g in names[1:]]
+    note = "Percentages of each column's participants; the analysed participants only."
+    if groups is not None:
+        blank = group_of.count(None)
+        note += f" Columns by {analysis.between_label}, the mixed ANOVA's between factor"
+        note += f" ({blank} without a value are in All only)." if blank else "."
+    rows = demographic_rows(table, names)
+    return Table(number, "Sample characteristics", headers, rows, note=note, anchor="demographics",
+                 group_rows=[i for i, row in enumerate(rows) if row[0]])
 
 
 def _reliability_table(analysis: StudyAnalysis, number: int) -> Table:
@@ -336,32 +491,114 @@ def _agreement_tables(agreement: Mapping[str, Any], number: int) -> list[Table]:
     ]
 
 
-def report_figures(analysis: StudyAnalysis, *, item_labels: Mapping[str, str] | None = None) -> dict[str, Any]:
-    """The report's matplotlib figures: ``ratings`` (the paper's), ``items``, and ``order``."""
-    low, high = analysis.value_range
-    figures: dict[str, Any] = {
-        "ratings": plot_scale_ratings(analysis.scores, scales=analysis.scales, conditions=analysis.conditions,
-                                      value_range=(low, high)).figure,
-    }
-    levels = np.arange(math.floor(low), math.ceil(high) + 1)
-    if len(levels) <= 11 and np.allclose(analysis.tidy["value"].dropna() % 1, 0):
-        figures["items"] = plot_item_diverging(analysis.tidy, levels=[float(v) for v in levels], conditions=analysis.conditions,
-                                               item_labels=item_labels).figure
+# Figures stay legible on a page: at most this many scales per ratings figure, item rows per item figure.
+_SCALES_PER_FIGURE = 8
+_ITEM_ROWS_PER_FIGURE = 30
+
+
+def _chunks(names: list[str], size_of: Any, limit: int) -> list[list[str]]:
+    """``names`` in order, cut into runs whose total size stays within ``limit`` (one name may exceed it)."""
+    runs: list[list[str]] = [[]]
+    total = 0
+    for name in names:
+        size = size_of(name)
+        if runs[-1] and total + size > limit:
+            runs.append([])
+            total = 0
+        runs[-1].append(name)
+        total += size
+    return [run for run in runs if run]
+
+
+def _by_range(names: list[str], range_of: Any) -> dict[tuple[float, float], list[str]]:
+    groups: dict[tuple[float, float], list[str]] = {}
+    for name in names:
+        groups.setdefault(tuple(range_of(name)), []).append(name)
+    return groups
+
+
+def _keyed(key: str, index: int) -> str:
+    return key if index == 0 else f"{key}-{index + 1}"
+
+
+def _figures_with_captions(
+    analysis: StudyAnalysis, item_labels: Mapping[str, str] | None
+) -> list[tuple[str, Any, str]]:
+    """(key, figure, caption) of every figure: the ratings by condition, the item responses, and the
+    between factor x condition means, each once per score (or answer) range: a 1-7 scale, SUS's 0-100."""
+    figures: list[tuple[str, Any, str]] = []
+    scale_groups = [(value_range, run) for value_range, names in _by_range(analysis.scales, analysis.scale_range).items()
+                    for run in _chunks(names, lambda _: 1, _SCALES_PER_FIGURE)]
+    for index, ((low, high), scales) in enumerate(scale_groups):
+        figure = plot_scale_ratings(analysis.scores, scales=scales, conditions=analysis.conditions,
+                                    value_range=(low, high)).figure
+        figures.append((_keyed("ratings", index), figure,
+                        f"Scale scores by condition, from {low:g} (low) to {high:g} (high): boxes show median and "
+                        "quartiles, points are participants."))
+    tidy = analysis.tidy
+    primary = [str(s) for s in pd.unique(tidy["scale"])]
+    items_of = {s: [str(i) for i in pd.unique(tidy.loc[tidy["scale"] == s, "item"])] for s in primary}
+
+    def item_range(scale: str) -> tuple[float, float]:
+        return analysis.item_ranges.get(items_of[scale][0], analysis.value_range)
+
+    item_groups = []
+    for (low, high), scales in _by_range(primary, item_range).items():
+        levels = np.arange(math.floor(low), math.ceil(high) + 1)
+        rows = tidy[tidy["scale"].isin(scales)]
+        if len(levels) > 11 or not np.allclose(rows["value"].dropna() % 1, 0):
+            continue  # not a rating scale with a few points (e.g. TLX's 0-100 sliders)
+        for run in _chunks(scales, lambda s: len(items_of[s]) * len(analysis.conditions), _ITEM_ROWS_PER_FIGURE):
+            item_groups.append((levels, [item for scale in run for item in items_of[scale]]))
+    for index, (levels, items) in enumerate(item_groups):
+        figure = plot_item_diverging(tidy, levels=[float(v) for v in levels], items=items,
+                                     conditions=analysis.conditions, item_labels=item_labels).figure
+        reversed_note = (" Reverse-keyed items are shown reversed, as scored."
+                         if set(items) & set(analysis.reversed_items) else "")
+        figures.append((_keyed("items", index), figure,
+                        "Responses to each item by condition (diverging stacked bars, centred on the middle of the "
+                        f"scale).{reversed_note}"))
     if analysis.mixed_anova is not None:
-        figures["order"] = order_interaction_figure(analysis.scores, scales=analysis.scales,
-                                                    conditions=analysis.conditions, value_range=(low, high),
-                                                    between="order")
+        between = analysis.between_label or "order"
+        grouped = analysis.scores_by_group()
+        order_groups = [(value_range, run) for value_range, names in _by_range(analysis.scales, analysis.scale_range).items()
+                        for run in _chunks(names, lambda _: 1, _SCALES_PER_FIGURE)]
+        for index, ((low, high), scales) in enumerate(order_groups):
+            figure = order_interaction_figure(grouped, scales=scales, conditions=analysis.conditions,
+                                              value_range=(low, high), between=between)
+            figures.append((_keyed("order", index), figure,
+                            f"Mean scale score (95% CI) by condition for each {between} group; non-parallel lines "
+                            + ("indicate carry-over." if between == "order" else
+                               f"indicate an interaction of {between} and {analysis.within_label}.")))
     return figures
+
+
+def report_figures(analysis: StudyAnalysis, *, item_labels: Mapping[str, str] | None = None) -> dict[str, Any]:
+    """The report's matplotlib figures: ``ratings`` (the paper's), ``items``, and ``order``; when scales
+    have different ranges (a 1-7 scale and SUS's 0-100), one of each per range (``ratings-2``, ...)."""
+    return {key: figure for key, figure, _ in _figures_with_captions(analysis, item_labels)}
+
+
+def _response_ranges(analysis: StudyAnalysis) -> str:
+    """"1 to 7", or per range the instruments (item names' prefixes) answered on it: "1 to 7 (kirby_hri);
+    0 to 100 (nasa_tlx)"."""
+    groups = _by_range(list(analysis.item_ranges), analysis.item_ranges.get)
+    if len(groups) <= 1:
+        low, high = next(iter(groups), analysis.value_range)
+        return f"{low:g} to {high:g}"
+    return "; ".join(f"{low:g} to {high:g} ({', '.join(dict.fromkeys(item.split('.')[0] for item in items))})"
+                     for (low, high), items in groups.items())
 
 
 def _design_rows(analysis: StudyAnalysis, design: Mapping[str, Any] | None) -> list[list[str]]:
     rows = [
         ["Within-subjects factor", f"{analysis.within_label}: {', '.join(analysis.conditions)}"],
-        ["Scales", "; ".join(f"{s} ({len(analysis.items[s])} items)" for s in analysis.scales)],
-        ["Response range", f"{analysis.value_range[0]:g} to {analysis.value_range[1]:g}"],
+        ["Scales", "; ".join(f"{s} ({analysis.score_description(s)})" for s in analysis.scales)],
+        ["Response range", _response_ranges(analysis)],
     ]
     if analysis.orders:
-        rows.append([f"{(analysis.between_label or 'order').capitalize()}s",
+        label = analysis.between_label or "order"
+        rows.append(["Orders" if label == "order" else f"Groups of {label}",
                      "; ".join(f"{order} (n = {count})" for order, count in analysis.orders.items())])
     if analysis.mixed_anova is not None:
         rows.append(["Mixed ANOVA", f"{SS_TYPE_NAMES.get(analysis.ss_type)} sums of squares, "
@@ -389,6 +626,37 @@ def _software() -> str:
     return ", ".join(versions)
 
 
+def report_tables(
+    analysis: StudyAnalysis,
+    *,
+    demographics: pd.DataFrame | None = None,
+    agreement: Mapping[str, Any] | None = None,
+) -> list[Table]:
+    """Every table of the report, numbered, in order: the HTML page shows them and the LaTeX export
+    (``exports.latex_tables``) typesets the same ones."""
+    tables: list[Table] = []
+
+    def add(builder: Any) -> None:
+        table = builder(len(tables) + 1)
+        if table is not None:
+            tables.append(table)
+
+    if demographics is not None:
+        add(lambda n: _demographics_table(analysis, demographics, n))
+    add(lambda n: _reliability_table(analysis, n))
+    add(lambda n: _descriptives_table(analysis, n))
+    add(lambda n: _left_out_table(analysis, n))
+    add(lambda n: _rm_anova_table(analysis, n))
+    add(lambda n: _mixed_table(analysis, n))
+    add(lambda n: _pairwise_table(analysis, n))
+    add(lambda n: _family_table(analysis, n))
+    add(lambda n: _friedman_table(analysis, n))
+    if agreement is not None:
+        tables.extend(_agreement_tables(agreement, len(tables) + 1))
+    add(lambda n: _item_table(analysis, n))
+    return tables
+
+
 def render_html_report(
     analysis: StudyAnalysis,
     *,
@@ -401,38 +669,13 @@ def render_html_report(
     """The whole report as one standalone HTML page (figures as inline SVG, CSS inline)."""
     sample = f"{analysis.n_subjects} participants were analysed"
     sample += f" ({analysis.n_excluded} excluded)." if analysis.n_excluded else "."
-    if demographics is not None:
+    if demographics is not None and {"age", "gender"} <= set(demographics.columns):
         sample = demographics_sentence(demographics_summary(demographics)) + " " + sample
-    tables: list[Table] = []
+    tables = report_tables(analysis, demographics=demographics, agreement=agreement)
 
-    def add(builder: Any) -> None:
-        table = builder(len(tables) + 1)
-        if table is not None:
-            tables.append(table)
-
-    add(lambda n: _reliability_table(analysis, n))
-    add(lambda n: _descriptives_table(analysis, n))
-    add(lambda n: _left_out_table(analysis, n))
-    add(lambda n: _rm_anova_table(analysis, n))
-    add(lambda n: _mixed_table(analysis, n))
-    add(lambda n: _pairwise_table(analysis, n))
-    add(lambda n: _family_table(analysis, n))
-    add(lambda n: _friedman_table(analysis, n))
-    if agreement is not None:
-        tables.extend(_agreement_tables(agreement, len(tables) + 1))
-    add(lambda n: _item_table(analysis, n))
-
-    figures = report_figures(analysis, item_labels=item_labels)
-    captions = {
-        "ratings": "Scale scores by condition, from {:g} (low) to {:g} (high): boxes show median and "
-                   "quartiles, points are participants.".format(*analysis.value_range),
-        "items": "Responses to each item by condition (diverging stacked bars, centred on the middle of the scale).",
-        "order": "Mean scale score (95% CI) by condition for each presentation order; "
-                 "non-parallel lines indicate carry-over.",
-    }
     figure_blocks = [
-        {"number": i + 1, "anchor": f"figure-{key}", "svg": Markup(figure_svg(fig)), "caption": captions[key]}
-        for i, (key, fig) in enumerate(figures.items())
+        {"number": i + 1, "anchor": f"figure-{key}", "svg": Markup(figure_svg(fig)), "caption": caption}
+        for i, (key, fig, caption) in enumerate(_figures_with_captions(analysis, item_labels))
     ]
     return _TEMPLATE.render(
         title=title,

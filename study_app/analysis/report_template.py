@@ -7,7 +7,12 @@ REPORT_TEMPLATE = r"""<!DOCTYPE html>
 <meta name="viewport" content="width=device-width, initial-scale=1">
 <title>{{ title }}</title>
 <style>
+  /* PDF pages (WeasyPrint): A4 portrait; a table too wide for it (report.Table.page: "wide") goes on
+     landscape pages of its own. The side margins are the ones report.PORTRAIT_WIDTH_MM assumes. The
+     other tables name the portrait page: WeasyPrint breaks the page only where the name changes. */
   @page { size: A4; margin: 18mm 15mm; }
+  @page portrait { size: A4; margin: 18mm 15mm; }
+  @page wide { size: A4 landscape; margin: 15mm 15mm; }
   :root { --rule: #222; --muted: #555; }
   body { font-family: "DejaVu Serif", Georgia, "Times New Roman", serif; font-size: 11pt; line-height: 1.45;
          color: #111; max-width: 62rem; margin: 2rem auto; padding: 0 1rem; }
@@ -28,10 +33,26 @@ REPORT_TEMPLATE = r"""<!DOCTYPE html>
   figure { margin: 1.2rem 0; page-break-inside: avoid; }
   figure svg { width: 100%; height: auto; }
   figcaption { font-size: 9.5pt; }
-  dl.design { display: grid; grid-template-columns: max-content minmax(0, 1fr); gap: 0.2rem 1rem; }
+  dl.design { display: grid; grid-template-columns: minmax(0, 13rem) minmax(0, 1fr); gap: 0.2rem 1rem; }
+  code.hash { font-family: "DejaVu Sans Mono", monospace; font-size: 8.5pt; }
   dl.design dt { font-weight: bold; }
   dl.design dd { margin: 0; overflow-wrap: anywhere; }
   .table-block { page-break-inside: avoid; margin-bottom: 1.2rem; overflow-x: auto; }
+  /* Numbers never wrap; text cells wrap between words (inside one only if it cannot fit at all). */
+  td { white-space: nowrap; }
+  td.text { white-space: normal; overflow-wrap: break-word; }
+  span.num { white-space: nowrap; }
+  thead { display: table-header-group; }  /* repeated on every page a long table runs onto */
+  tr { page-break-inside: avoid; }
+  caption { page-break-after: avoid; }
+  @media print {
+    body { max-width: none; margin: 0; padding: 0; }
+    table { font-size: 8.5pt; }
+    .table-block { overflow: visible; page: portrait; }
+    .table-block.wide { page: wide; }
+    .table-block.tight table { font-size: 7.5pt; }
+    th { overflow-wrap: normal; }
+  }
   footer { margin-top: 2rem; font-size: 9pt; color: var(--muted); }
 </style>
 </head>
@@ -44,21 +65,21 @@ REPORT_TEMPLATE = r"""<!DOCTYPE html>
   <h2>Design</h2>
   <dl class="design">
   {% for key, value in design_rows %}
-    <dt>{{ key }}</dt><dd>{{ value }}</dd>
+    <dt>{{ key }}</dt><dd>{% if value is sha256 %}<code class="hash">{{ value }}</code>{% else %}{{ value | wrap_numbers }}{% endif %}</dd>
   {% endfor %}
   </dl>
 </section>
 
 <section id="sample">
   <h2>Sample</h2>
-  <p>{{ sample }}</p>
+  <p>{{ sample | wrap_numbers }}</p>
 </section>
 
 <section id="results">
   <h2>Results</h2>
-  {% for paragraph in paragraphs %}<p class="results">{{ paragraph }}</p>
+  {% for paragraph in paragraphs %}<p class="results">{{ paragraph | wrap_numbers }}</p>
   {% endfor %}
-  {% for note in notes %}<p class="note">{{ note }}</p>{% endfor %}
+  {% for note in notes %}<p class="note">{{ note | wrap_numbers }}</p>{% endfor %}
 </section>
 
 <section id="figures">
@@ -72,21 +93,21 @@ REPORT_TEMPLATE = r"""<!DOCTYPE html>
 </section>
 
 <section id="tables">
-  <h2>Tables</h2>
   {% for table in tables %}
-  <div class="table-block" id="{{ table.anchor }}">
+  <div class="table-block {{ table.page }}" id="{{ table.anchor }}">
+    {% if loop.first %}<h2>Tables</h2>{% endif %}{# inside: the heading goes to the first table's page #}
     <table>
       <caption><span class="number">Table {{ table.number }}</span><span class="title">{{ table.title }}</span></caption>
-      <thead><tr>{% for header in table.headers %}<th>{{ header }}</th>{% endfor %}</tr></thead>
+      <thead><tr>{% for header in table.headers %}<th>{{ header | keep_numbers }}</th>{% endfor %}</tr></thead>
       <tbody>
       {% for row in table.rows %}
         <tr{% if loop.index0 in table.group_rows and loop.index0 > 0 %} class="group"{% endif %}>
-        {% for cell in row %}<td{% if cell.startswith('below') %} class="flag"{% endif %}>{{ cell }}</td>{% endfor %}
+        {% for cell in row %}<td{% if cell.startswith('below') %} class="flag"{% elif cell is not number_cell %} class="text"{% endif %}>{{ cell | keep_numbers if cell is number_cell else cell | wrap_numbers }}</td>{% endfor %}
         </tr>
       {% endfor %}
       </tbody>
     </table>
-    {% if table.note %}<p class="note"><i>Note.</i> {{ table.note }}</p>{% endif %}
+    {% if table.note %}<p class="note"><i>Note.</i> {{ table.note | wrap_numbers }}</p>{% endif %}
   </div>
   {% endfor %}
 </section>

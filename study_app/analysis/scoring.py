@@ -16,6 +16,11 @@ SUS_ITEMS = 10
 TLX_SUBSCALES = 6
 TLX_COMPARISONS = 15  # 6 choose 2 pairwise comparisons
 
+# How a scale's score is computed: the mean of its items (scale_scores), or a published formula
+# over the whole questionnaire; those formulas give a score on a fixed range.
+SCORING_RULES = ("mean", "sus", "tlx_raw")
+SCORE_RANGES = {"sus": (0.0, 100.0), "tlx_raw": (0.0, 100.0)}
+
 
 def reverse_key(values: ArrayLike, *, low: int, high: int) -> ArrayLike:
     """Reverse a response on a ``low``..``high`` scale: ``low + high - value`` (NaN stays NaN).
@@ -159,3 +164,27 @@ def tlx_weighted(ratings: pd.DataFrame, weights: pd.DataFrame) -> pd.Series:
     weighted = (values.to_numpy() * tallies.to_numpy()).sum(axis=1) / TLX_COMPARISONS
     weighted[values.isna().any(axis=1).to_numpy()] = np.nan
     return pd.Series(weighted, index=ratings.index, name="tlx_weighted")
+
+
+def score_by_rule(
+    data: pd.DataFrame, *, rule: str, subject: str, within: str, item: str, value: str
+) -> pd.DataFrame:
+    """One scale's scores by a questionnaire's own formula, per subject and condition.
+
+    ``rule`` is ``"sus"`` (:func:`sus_score`, raw answers, items in questionnaire order) or
+    ``"tlx_raw"`` (:func:`tlx_raw`); the scale's items are taken in their order of first appearance
+    in ``data``. The score is NaN when any item is unanswered, as the published forms have no rule
+    for a missing item. Returns columns ``subject, within, score, n_items`` (answered items).
+    """
+    formulas = {"sus": sus_score, "tlx_raw": tlx_raw}
+    if rule not in formulas:
+        raise ValueError(f"rule must be one of {list(formulas)}; got {rule!r}")
+    items = list(pd.unique(data[item]))
+    wide = data.pivot(index=[subject, within], columns=item, values=value).reindex(columns=items)
+    scores = formulas[rule](wide)
+    return pd.DataFrame({
+        subject: wide.index.get_level_values(subject),
+        within: wide.index.get_level_values(within),
+        "score": scores.to_numpy(),
+        "n_items": wide.notna().sum(axis=1).to_numpy().astype("int64"),
+    })

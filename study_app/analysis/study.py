@@ -24,7 +24,7 @@ from study_app.analysis.posthoc import (
     pairwise_comparisons,
 )
 from study_app.analysis.reliability import POOLED, RELIABILITY_THRESHOLD, reliability_tables
-from study_app.analysis.scoring import reverse_key, scale_scores
+from study_app.analysis.scoring import SCORE_RANGES, SCORING_RULES, reverse_key, scale_scores, score_by_rule
 from study_app.analysis.tidy import validate_tidy
 
 RM_ANOVA_COLUMNS = [
@@ -42,6 +42,9 @@ MIN_SUBJECTS = 6
 
 SS_TYPE_NAMES = {3: "type III", 2: "type II"}
 
+# Per-participant columns of the scores table: a between factor given by name may not reuse one.
+_SCORE_COLUMNS = ("participant", "condition", "period", "order", "scale", "score", "n_items")
+
 
 @dataclass
 class StudyAnalysis:
@@ -50,7 +53,8 @@ class StudyAnalysis:
     ``n`` everywhere: descriptives and reliability use every available score; the tests (rm and
     mixed ANOVA, pairwise, Friedman, the family) use complete cases, the participants with a score
     in every condition (and, with a mixed ANOVA, a between-group value). ``left_out`` lists per scale
-    who is missing from the tests and why.
+    who is missing from the tests and why. ``tidy`` holds the items as scored (reverse-keyed items
+    reversed), ``answers`` as given (what the data exports hold).
     """
 
     conditions: list[str]
@@ -80,6 +84,34 @@ class StudyAnalysis:
     missing_between: list[str] = field(default_factory=list)
     left_out: pd.DataFrame = field(default_factory=lambda: pd.DataFrame(columns=LEFT_OUT_COLUMNS))
     groups: dict[str, dict[str, int]] = field(default_factory=dict)  # scale -> group -> complete subjects
+    # How each scale is scored ("mean", "sus", "tlx_raw") and the range its score can take.
+    scoring: dict[str, str] = field(default_factory=dict)
+    scale_ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
+    # The answers as given (before reverse keys: what the exports hold) and each item's answer range.
+    answers: pd.DataFrame | None = None
+    item_ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
+    reversed_items: list[str] = field(default_factory=list)  # reverse-keyed before scoring (tidy holds them so)
+    # The between factor's value per included participant (None: blank); with `order`, the order.
+    between_values: dict[str, str | None] = field(default_factory=dict)
+
+    def scores_by_group(self) -> pd.DataFrame:
+        """The scores with a column named after the between factor (for the order x condition figure)."""
+        label = self.between_label or "order"
+        return self.scores.assign(**{label: self.scores["participant"].map(self.between_values)})
+
+    def scale_range(self, scale: str) -> tuple[float, float]:
+        return self.scale_ranges.get(scale, self.value_range)
+
+    def score_description(self, scale: str) -> str:
+        """How the scale's score is made, for labels and the codebook: "mean of 3 items (1-7)"."""
+        low, high = self.scale_range(scale)
+        k = len(self.items[scale])
+        rule = self.scoring.get(scale, "mean")
+        if rule == "sus":
+            return f"SUS score (Brooke, 1996) of {k} items, {low:g}-{high:g}"
+        if rule == "tlx_raw":
+            return f"raw NASA-TLX: mean of {k} subscale ratings, {low:g}-{high:g}"
+        return f"single item, {low:g}-{high:g}" if k == 1 else f"mean of {k} items, {low:g}-{high:g}"
 
     def to_json_dict(self) -> dict[str, Any]:
         """The CLI contract: numbers at full double precision, NaN as null, a reason where not estimable."""
@@ -105,7 +137,10 @@ class StudyAnalysis:
 
     def _scale_json(self, scale: str) -> dict[str, Any]:
         left_out = self.left_out[self.left_out["scale"] == scale]
+        low, high = self.scale_range(scale)
         entry: dict[str, Any] = {
+            "score": {"rule": self.scoring.get(scale, "mean"), "range": [_json_value(low), _json_value(high)],
+                      "k_items": len(self.items[scale])},
             "n_complete": int(self.rm_anova.set_index("scale").loc[scale, "n"]),
             "left_out": [{"participant": row["participant"], "reason": row["reason"]}
                          for row in left_out.to_dict("records")],
@@ -211,16 +246,96 @@ def _participant_attributes(tidy: pd.DataFrame) -> pd.DataFrame:
     return tidy.drop_duplicates(["participant", "condition"])[["participant", "condition", "order", "period"]]
 
 
-def _score_table(tidy: pd.DataFrame, min_fraction: float) -> pd.DataFrame:
-    scores = scale_scores(tidy, subject="participant", within="condition", scale="scale",
-                          value="value", item="item", min_fraction=min_fraction)
-    scores = scores.merge(_participant_attributes(tidy), on=["participant", "condition"], how="left")
-    return scores[["participant", "condition", "period", "order", "scale", "score", "n_items"]]
+def _score_table(
+    scored: pd.DataFrame, answers: pd.DataFrame, *, scoring: Mapping[str, str], scales: list[str],
+    conditions: list[str], min_fraction: float,
+) -> pd.DataFrame:
+    """Every scale's score per participant and condition, by its rule.
+
+    ``scored`` holds the items reverse-keyed (and the subscales' rows); mean scales are scored from it.
+    SUS and raw TLX are scored from ``answers`` as given: SUS's formula does its own reversing.
+    """
+    by_mean = scored[~scored["scale"].isin([s for s, rule in scoring.items() if rule != "mean"])]
+    frames = [scale_scores(by_mean, subject="participant", within="condition", scale="scale",
+                           value="value", item="item", min_fraction=min_fraction)] if not by_mean.empty else []
+    for scale, rule in scoring.items():
+        if rule == "mean":
+            continue
+        rows = answers[answers["scale"] == scale]
+        try:
+            frame = score_by_rule(rows, rule=rule, subject="participant", within="condition", item="item",
+                                  value="value")
+        except ValueError as error:
+            raise ValueError(f"scale '{scale}' (scored '{rule}'): {error}") from None
+        frames.append(frame.assign(scale=scale))
+    scores = pd.concat(frames, ignore_index=True)
+    # One order whatever the rules: participants as they first appear, then conditions, then scales.
+    people = {p: i for i, p in enumerate(pd.unique(scored["participant"]))}
+    rank = {c: i for i, c in enumerate(conditions)}
+    scale_rank = {s: i for i, s in enumerate(scales)}
+    scores = scores.assign(_p=scores["participant"].map(people), _c=scores["condition"].map(rank),
+                           _s=scores["scale"].map(scale_rank))
+    scores = scores.sort_values(["_p", "_c", "_s"], kind="stable").drop(columns=["_p", "_c", "_s"])
+    scores = scores.merge(_participant_attributes(scored), on=["participant", "condition"], how="left")
+    return scores[list(_SCORE_COLUMNS)].reset_index(drop=True)
+
+
+def _with_subscales(tidy: pd.DataFrame, subscales: Mapping[str, Sequence[str]]) -> tuple[pd.DataFrame, list[str]]:
+    """The tidy rows plus a copy of each subscale's items under the subscale's name, and the scales in
+    order (each subscale right after the scale its first item belongs to)."""
+    scales = [str(scale) for scale in pd.unique(tidy["scale"])]
+    clash = sorted(set(subscales) & set(scales))
+    if clash:
+        raise ValueError(f"subscale name(s) {clash} are already scales of the data")
+    parent_of = tidy.drop_duplicates("item").set_index("item")["scale"].to_dict()
+    extra: dict[str, list[str]] = {scale: [] for scale in scales}
+    frames = [tidy]
+    for name, members in subscales.items():
+        unknown = [item for item in members if item not in parent_of]
+        if unknown or not members:
+            raise ValueError(f"subscale '{name}' names item(s) {unknown or members} that are not in the data")
+        extra[parent_of[members[0]]].append(str(name))
+        frames.append(tidy[tidy["item"].isin(list(members))].assign(scale=str(name)))
+    ordered = [name for scale in scales for name in (scale, *extra[scale])]
+    expanded = pd.concat(frames, ignore_index=True)
+    rank = {name: i for i, name in enumerate(ordered)}
+    expanded = expanded.iloc[expanded["scale"].map(rank).argsort(kind="stable")].reset_index(drop=True)
+    return expanded, ordered
+
+
+def _scale_ranges(
+    items: Mapping[str, list[str]], scoring: Mapping[str, str], item_ranges: Mapping[str, tuple[float, float]],
+) -> dict[str, tuple[float, float]]:
+    """The range a scale's score can take: its formula's (SUS, TLX: 0-100), else its items' range."""
+    ranges = {}
+    for scale, members in items.items():
+        rule = scoring.get(scale, "mean")
+        if rule in SCORE_RANGES:
+            ranges[scale] = SCORE_RANGES[rule]
+        else:
+            lows, highs = zip(*(item_ranges[item] for item in members), strict=True)
+            ranges[scale] = (float(min(lows)), float(max(highs)))
+    return ranges
+
+
+def _between_of(
+    people: pd.DataFrame, between_values: Mapping[str, Any] | None
+) -> dict[str, str | None]:
+    """Each participant's between-factor value as text (None when blank): the given mapping, else the order."""
+    def text(value: Any) -> str | None:
+        if value is None or (isinstance(value, float) and math.isnan(value)) or value is pd.NA:
+            return None
+        value = str(value).strip()
+        return value or None
+
+    if between_values is None:
+        return {str(p): text(o) for p, o in zip(people["participant"], people["order"], strict=True)}
+    return {str(p): text(between_values.get(str(p))) for p in people["participant"]}
 
 
 def _left_out_of_tests(
     scores: pd.DataFrame, tidy: pd.DataFrame, *, conditions: list[str], missing_between: list[str],
-    between_label: str | None, min_fraction: float,
+    between_label: str | None, min_fraction: float, scoring: Mapping[str, str],
 ) -> pd.DataFrame:
     """Per scale, who is missing from the tests (complete cases) and why; descriptives keep them."""
     records = []
@@ -239,8 +354,9 @@ def _left_out_of_tests(
                 if given == 0:
                     reasons.append(f"no answers in {condition}")
                 else:
-                    reasons.append(f"{given} of {k_items} items answered in {condition} "
-                                   f"(needs at least {min_fraction:.0%})")
+                    needs = ("all" if scoring.get(str(scale), "mean") in SCORE_RANGES  # SUS, TLX: every item
+                             else f"at least {min_fraction:.0%}")
+                    reasons.append(f"{given} of {k_items} items answered in {condition} (needs {needs})")
             if participant in blank:
                 reasons.append(f"no value in '{between_label}'")
             if reasons:
@@ -256,6 +372,7 @@ def _analyze_scale(
     padjust: str,
     ci: float,
     run_mixed: bool,
+    between: str,
     ss_type: int,
     notes: list[str],
 ) -> tuple[dict[str, Any], pd.DataFrame | None, pd.DataFrame, dict[str, Any] | None]:
@@ -274,7 +391,7 @@ def _analyze_scale(
     mixed = None
     if run_mixed:
         try:
-            mixed = mixed_anova(scores, between="order", ss_type=ss_type, **keys).assign(scale=scale)
+            mixed = mixed_anova(scores, between=between, ss_type=ss_type, **keys).assign(scale=scale)
         except ValueError as error:
             notes.append(f"{scale}: no mixed ANOVA ({error}).")
     pairwise = pairwise_comparisons(scores, padjust=padjust, ci=ci, **keys).assign(scale=scale)
@@ -316,18 +433,31 @@ def analyze_study(
     threshold: float = RELIABILITY_THRESHOLD,
     ci: float = 0.95,
     ss_type: int = 3,
+    scoring: Mapping[str, str] | None = None,
+    subscales: Mapping[str, Sequence[str]] | None = None,
+    item_ranges: Mapping[str, tuple[float, float]] | None = None,
+    between_values: Mapping[str, Any] | None = None,
 ) -> StudyAnalysis:
     """Reliability, descriptives, ANOVAs and pairwise comparisons of every scale of a tidy table.
 
     - Excluded participants are dropped first; ``reverse`` maps item -> (low, high) to reverse-key.
     - ``conditions`` fixes the order of conditions (default: order of first appearance); pairwise
       tests compare a minus b for a before b.
-    - ``mixed``: run the mixed ANOVA with ``order`` as the between factor (default: when the data
-      have two or more orders). ``within_label``/``between_label`` name the factors in the JSON.
-      ``ss_type`` 3 (default; SPSS, JASP, afex) or 2 for its within effect with unbalanced groups.
-    - With a mixed ANOVA, participants without an ``order`` are left out of every test of every
+    - ``mixed``: run the mixed ANOVA with the between factor (default: when it has two or more
+      groups). The between factor is the tidy ``order`` column, or ``between_values`` (participant
+      -> value, e.g. a demographics answer; a Categorical Series keeps its categories' order) named
+      ``between_label``. ``within_label`` and
+      ``between_label`` name the factors in the JSON. ``ss_type`` 3 (default; SPSS, JASP, afex) or 2
+      for its within effect with unbalanced groups.
+    - With a mixed ANOVA, participants without a between value are left out of every test of every
       scale (rm and mixed ANOVA, pairwise, Friedman), so all tests share one sample, and are
       listed in ``missing_between``; descriptives and reliability keep them.
+    - ``scoring`` maps scale -> ``"mean"`` (default: the mean of its items, missing below
+      ``min_fraction`` answered), ``"sus"`` (System Usability Scale, 0-100) or ``"tlx_raw"`` (raw
+      NASA-TLX, 0-100); SUS and TLX use the answers as given and need every item. ``subscales`` maps
+      a further scale's name -> items that already belong to a scale (NASA-TLX's six one-item
+      subscales of its workload scale); they are scored as means. ``item_ranges`` (item -> the
+      answer range, default ``value_range``) give each mean scale's score range.
     - ``padjust`` corrects the pairwise p values within each scale and across the family of
       scales (estimable tests only); Bonferroni and Holm are always reported too.
     """
@@ -340,24 +470,41 @@ def analyze_study(
     included = clean[~clean["excluded"]]
     if included.empty:
         raise ValueError("no participants left after exclusions")
-    if reverse:
-        included = _apply_reverse_keys(included, reverse)
     condition_list = _resolve_conditions(included, conditions)
     if POOLED in condition_list:
         raise ValueError(f"a condition may not be named '{POOLED}': the reliability tables use that name")
     included = included[included["condition"].isin(condition_list)]
     if len(condition_list) < 2:
         raise ValueError(f"needs at least two conditions; the data have {condition_list}")
-    scale_list = [str(scale) for scale in pd.unique(included["scale"])]
-    items = {s: [str(i) for i in pd.unique(included.loc[included["scale"] == s, "item"])] for s in scale_list}
+    answers = included
+    if reverse:
+        included = _apply_reverse_keys(included, reverse)
+    scored, scale_list = _with_subscales(included, subscales or {})
+    items = {s: [str(i) for i in pd.unique(scored.loc[scored["scale"] == s, "item"])] for s in scale_list}
+    requested = dict(scoring or {})
+    unknown_rules = sorted({str(rule) for rule in requested.values() if rule not in SCORING_RULES})
+    unknown_scales = sorted(set(requested) - set(scale_list))
+    if unknown_rules or unknown_scales:
+        raise ValueError(f"scoring names unknown rule(s) {unknown_rules} or scale(s) {unknown_scales}; "
+                         f"rules are {list(SCORING_RULES)}")
+    scoring = {scale: requested.get(scale, "mean") for scale in scale_list}
     people = included.drop_duplicates("participant")
-    orders = people["order"].dropna().value_counts(sort=False)
+    if between_values is not None and between_label in _SCORE_COLUMNS and between_label != "order":
+        raise ValueError(f"between_label {between_label!r} is a column of the scores table; name it otherwise")
+    group_of = _between_of(people, between_values)
+    orders = pd.Series([g for g in group_of.values() if g is not None], dtype="object").value_counts(sort=False)
+    if isinstance(between_values, pd.Series) and isinstance(between_values.dtype, pd.CategoricalDtype):
+        # A choice question's groups in the question's order (None, a little, ...), not as they come.
+        orders = orders.reindex([str(c) for c in between_values.cat.categories if str(c) in orders.index])
     run_mixed = len(orders) >= 2 if mixed is None else mixed
     if run_mixed and len(orders) < 2:
         raise ValueError(f"the mixed ANOVA needs two or more groups in '{between_label}'; got {len(orders)}")
-    missing_between = [str(p) for p in people.loc[people["order"].isna(), "participant"]] if run_mixed else []
+    missing_between = [p for p, g in group_of.items() if g is None] if run_mixed else []
 
     notes: list[str] = []
+    if mixed is None and between_values is not None and not run_mixed:
+        notes.append(f"No mixed ANOVA: '{between_label}' has {len(orders)} group{'s' if len(orders) != 1 else ''} "
+                     "among the analysed participants; it needs two or more.")
     if missing_between:
         notes.append(
             f"{len(missing_between)} participant{'s' if len(missing_between) != 1 else ''} without a value in "
@@ -365,9 +512,14 @@ def analyze_study(
             "out of every test (repeated-measures and mixed ANOVA, pairwise and Friedman tests), so that all "
             "tests share one sample; the descriptives and reliability include them."
         )
-    scores = _score_table(included, min_fraction)
+    scores = _score_table(scored, answers, scoring=scoring, scales=scale_list, conditions=condition_list,
+                          min_fraction=min_fraction)
     tested = scores[~scores["participant"].isin(missing_between)]
-    reliability, item_stats = reliability_tables(included, conditions=condition_list, threshold=threshold, ci=ci)
+    # The mixed ANOVA's groups: the scores' order column, or the given values under their own name.
+    between_column = "order" if between_values is None else between_label
+    if between_values is not None:
+        tested = tested.assign(**{between_label: tested["participant"].map(group_of)})
+    reliability, item_stats = reliability_tables(scored, conditions=condition_list, threshold=threshold, ci=ci)
     descriptives = describe_scores(scores, dv="score", by=["scale", "condition"])
     descriptives = _in_design_order(descriptives, scale_list, condition_list)
 
@@ -375,7 +527,7 @@ def analyze_study(
     for scale, scale_scores_frame in tested.groupby("scale", sort=False):
         rm_row, mixed_frame, pairwise_frame, friedman_row = _analyze_scale(
             str(scale), scale_scores_frame, conditions=condition_list, padjust=padjust, ci=ci,
-            run_mixed=run_mixed, ss_type=ss_type, notes=notes,
+            run_mixed=run_mixed, between=between_column, ss_type=ss_type, notes=notes,
         )
         rm_rows.append(rm_row)
         if mixed_frame is not None:
@@ -399,8 +551,11 @@ def analyze_study(
         keys = {"dv": "score", "within": "condition", "subject": "participant", "conditions": condition_list}
         for scale, frame in tested.groupby("scale", sort=False):
             complete = complete_subjects(frame, **keys).drop_duplicates("participant")
-            groups[str(scale)] = {str(g): int(c) for g, c in complete["order"].value_counts(sort=False).items()}
-    low, high = value_range or (float(np.nanmin(included["value"])), float(np.nanmax(included["value"])))
+            groups[str(scale)] = {str(g): int(c)
+                                  for g, c in complete[between_column].value_counts(sort=False).items()}
+    low, high = value_range or (float(np.nanmin(answers["value"])), float(np.nanmax(answers["value"])))
+    ranges = {str(item): (float(low), float(high)) for item in pd.unique(answers["item"])}
+    ranges.update({str(k): (float(a), float(b)) for k, (a, b) in (item_ranges or {}).items()})
     return StudyAnalysis(
         conditions=condition_list,
         scales=scale_list,
@@ -426,9 +581,15 @@ def analyze_study(
         notes=notes,
         ss_type=ss_type,
         missing_between=missing_between,
-        left_out=_left_out_of_tests(scores, included, conditions=condition_list, missing_between=missing_between,
-                                    between_label=between_label, min_fraction=min_fraction),
+        left_out=_left_out_of_tests(scores, scored, conditions=condition_list, missing_between=missing_between,
+                                    between_label=between_label, min_fraction=min_fraction, scoring=scoring),
         groups=groups,
+        scoring=scoring,
+        scale_ranges=_scale_ranges(items, scoring, ranges),
+        answers=answers,
+        item_ranges=ranges,
+        reversed_items=[str(item) for item in (reverse or {})],
+        between_values=group_of,
     )
 
 

@@ -1,4 +1,4 @@
-"""The `study-app` command: serve, db, backup, user, participant, demo, allocation, verify-log,
+"""The `study-app` command: serve, db, backup, user, study, participant, demo, allocation, verify-log,
 report, export-events, export-gestures, robot check and analyze.
 
 One module per command group; each registers its subcommands with `register(sub)` and every

@@ -1,4 +1,4 @@
-"""`study-app participant`, `members`, `demo`, `allocation`, `verify-log` and `report`."""
+"""`study-app study`, `participant`, `members`, `demo`, `allocation`, `verify-log` and `report`."""
 
 from __future__ import annotations
 
@@ -6,8 +6,60 @@ import argparse
 import json
 from pathlib import Path
 
+from pydantic import ValidationError
+
 from study_app.cli.common import CliError, Subparsers, open_session
 from study_app.config import Settings
+
+
+def cmd_study_create(args: argparse.Namespace, settings: Settings) -> int:
+    """A study from a preset or a YAML design; it draws its own seed unless --seed or the design gives one."""
+    from study_app.studies import service
+
+    try:
+        if args.design:
+            design = service.parse_design(Path(args.design).read_text(encoding="utf-8"), filename=args.design)
+        else:
+            design = service.load_preset(args.preset)
+        overrides = {k: v for k, v in {"slug": args.slug, "title": args.title, "seed": args.seed}.items()
+                     if v is not None}
+        if overrides:
+            design = type(design).model_validate({**design.model_dump(), **overrides})
+    except UnicodeDecodeError as exc:
+        raise CliError(f"{args.design}: not UTF-8 text.") from exc
+    except ValidationError as exc:  # an override that breaks the design's rules
+        first = exc.errors()[0]
+        raise CliError(f"--{first['loc'][0]}: {first['msg']}") from exc
+    except ValueError as exc:  # unknown preset, invalid YAML (YamlError names the file and line)
+        raise CliError(str(exc)) from exc
+    with open_session(settings) as db:
+        try:
+            study = service.create_study(db, design=design, actor="cli")
+        except ValueError as exc:  # the slug is taken
+            raise CliError(str(exc)) from exc
+        source = "from the design" if design.seed is not None else "drawn at random"
+        print(f"Created study {study.slug!r} with seed {study.seed} ({source}). It has no members yet: "
+              f"add an owner with `study-app members {study.slug} --add USER --role owner`.")
+    return 0
+
+
+def cmd_study_seed(args: argparse.Namespace, settings: Settings) -> int:
+    """Show a study's seed, or change it (a number, or --draw) until the first participant is allocated."""
+    from study_app.studies import service
+
+    with open_session(settings) as db:
+        try:
+            study = service.get_study(db, slug=args.study)
+            old = study.seed
+            if args.seed is None and not args.draw:
+                print(f"{study.slug}\tseed {study.seed}\tallocation {service.allocation_record(study)['sha256']}")
+                return 0
+            seed = None if args.draw else service.seed_from_form(args.seed)
+            new = service.set_seed(db, study=study, seed=seed, actor="cli")
+        except ValueError as exc:  # unknown study, not a seed, participants allocated already
+            raise CliError(str(exc)) from exc
+    print(f"Seed of {args.study!r}: {new}" + (f" (was {old})." if new != old else " (unchanged)."))
+    return 0
 
 
 def cmd_participant(args: argparse.Namespace, settings: Settings) -> int:
@@ -116,6 +168,23 @@ def cmd_report(args: argparse.Namespace, settings: Settings) -> int:
 
 
 def register(sub: Subparsers) -> None:
+    study = sub.add_parser("study", help="create a study; show or change its seed")
+    study_sub = study.add_subparsers(dest="study_command", required=True)
+    create = study_sub.add_parser("create", help="a study from a preset or a YAML design (draws its own seed)")
+    source = create.add_mutually_exclusive_group(required=True)
+    source.add_argument("--preset", help="preset name (e.g. paper)")
+    source.add_argument("--design", metavar="FILE", help="YAML design file")
+    create.add_argument("--slug", help="slug instead of the design's")
+    create.add_argument("--title", help="title instead of the design's")
+    create.add_argument("--seed", type=int, help="allocation seed (default: the design's, else drawn at random)")
+    create.set_defaults(func=cmd_study_create)
+    seed = study_sub.add_parser("seed", help="show a study's seed, or change it before the first allocation")
+    seed.add_argument("study", help="study slug")
+    change = seed.add_mutually_exclusive_group()
+    change.add_argument("seed", nargs="?", help="the new seed (0 to 2147483647)")
+    change.add_argument("--draw", action="store_true", help="draw a new random seed")
+    seed.set_defaults(func=cmd_study_seed)
+
     participant = sub.add_parser("participant", help="participants (delete: consent withdrawn)")
     participant_sub = participant.add_subparsers(dest="participant_command", required=True)
     delete = participant_sub.add_parser(

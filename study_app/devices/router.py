@@ -3,9 +3,13 @@
   POST /studies/{slug}/participants/{code}/remote   pair the remote page showing a code
   POST /studies/{slug}/participants/{code}/camera   pair the camera page showing a code
 
-Both redirect back (`back`, a /studies/ path, else the participant's page) with `?<kind>_paired=1`
-or `?<kind>_error=<message>`. The tablet's pairing lives on the questionnaire console page (which
-renders its errors) and calls the same `service.pair_to_participant`.
+  POST /api/studies/{slug}/participants/{code}/devices   the same for any kind, as JSON (below)
+
+The two form routes redirect back (`back`, a /studies/ path, else the participant's page) with
+`?<kind>_paired=1` or `?<kind>_error=<message>`: what a page without JavaScript falls back to. The
+wizard console pairs with the JSON route instead (a fetch: the page, and the wizard socket that keeps
+the robot moving, stay where they are). The tablet's form pairing lives on the questionnaire console
+page (which renders its errors); every route calls the same `service.pair_to_participant`.
 
 Every route that takes a pairing code depends on `PairingClaimsAllowed` (429 with Retry-After for a
 client address that typed too many wrong codes) and passes `**claim_limits(request)` to
@@ -19,7 +23,7 @@ from typing import Annotated, Any
 from urllib.parse import quote
 
 from fastapi import APIRouter, Depends, Form, HTTPException, Request
-from fastapi.responses import RedirectResponse, Response
+from fastapi.responses import JSONResponse, RedirectResponse, Response
 from sqlalchemy.orm import Session
 
 from study_app.auth.dependencies import CsrfChecked, StudyWriter
@@ -28,9 +32,14 @@ from study_app.devices import service
 from study_app.devices.exceptions import PairingError
 from study_app.devices.limits import PairingGuard, PairingRateLimited
 from study_app.devices.models import DevicePairing
+from study_app.devices.schemas import PairRequest
 from study_app.inputs import PathName
 from study_app.studies import service as studies
-from study_app.studies.dependencies import StudyEditor  # the study's owners, experimenters, admins
+from study_app.studies.dependencies import (  # StudyEditor: the study's owners, experimenters, admins
+    CurrentParticipant,
+    CurrentStudy,
+    StudyEditor,
+)
 
 router = APIRouter()
 
@@ -109,3 +118,58 @@ def pair_camera(
 ) -> Response:
     """Pair the camera page that shows `pairing_code` to this participant."""
     return _pair_and_redirect(request, db, user, kind="camera", slug=slug, code=code, pairing_code=pairing_code, back=back)
+
+
+# What the console says once a device is paired (the tablet's line depends on whether its page listens).
+_PAIRED_MESSAGES = {
+    "remote": "Remote controller paired to {code}: its page shows the controls.",
+    "camera": "Camera page paired to {code}: choose \u201cbrowser camera\u201d in the camera panel to use it.",
+}
+
+
+def nudge_paired_page(request: Request, device: DevicePairing) -> int:
+    """Tell the device's open pages that they are paired; returns how many listened.
+
+    Only the tablet page waits for a nudge: it listens on the app's push hub, which the questionnaire
+    domain keeps in `app.state.tablet_push` (questionnaire.push.hub_of; devices sit under that domain
+    and do not import it). No hub yet means no tablet page has connected since the server started.
+    The remote and camera pages ask for their own status."""
+    hub = getattr(request.app.state, "tablet_push", None)
+    if device.kind != "tablet" or hub is None:
+        return 0
+    return int(hub.notify(device.id, "paired"))
+
+
+def paired_json(device: DevicePairing, *, participant_code: str, listening: int) -> dict[str, Any]:
+    if device.kind == "tablet":
+        message = (f"Tablet paired to {participant_code}: it shows the waiting screen." if listening else
+                   f"Tablet paired to {participant_code}. Its page is not connected right now; "
+                   "it shows the waiting screen once it is.")
+    else:
+        message = _PAIRED_MESSAGES[device.kind].format(code=participant_code)
+    paired_at = device.paired_at.isoformat(timespec="seconds") + "Z" if device.paired_at else None
+    return {"kind": device.kind, "device_id": device.id, "participant": participant_code, "paired_at": paired_at,
+            "listening": listening, "message": message}
+
+
+@router.post("/api/studies/{slug}/participants/{code}/devices",
+             dependencies=[CsrfChecked, PairingClaimsAllowed])
+def pair_device_json(
+    request: Request, db: DbSession, user: StudyEditor, study: CurrentStudy, participant: CurrentParticipant,
+    body: PairRequest,
+) -> Response:
+    """Pair the tablet, remote or camera page showing `pairing_code` to this participant; answers
+    200 with the pairing (and a line to show), or 400 with the reason (a wrong code counts against
+    the client address as in the form routes)."""
+    try:
+        device = service.pair_to_participant(db, kind=body.kind, code=body.pairing_code, study=study,
+                                             participant=participant, actor=user.username,
+                                             experimenter_id=user.id, **claim_limits(request))
+    except PairingRateLimited as exc:
+        db.rollback()
+        raise _too_many(exc) from exc
+    except PairingError as exc:
+        db.rollback()
+        return JSONResponse({"detail": str(exc)}, status_code=400)
+    listening = nudge_paired_page(request, device)
+    return JSONResponse(paired_json(device, participant_code=participant.code, listening=listening))

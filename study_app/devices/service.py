@@ -53,10 +53,12 @@ __all__ = [
     "create_pairing",
     "device_for_page",
     "device_of",
+    "hand_over",
     "hash_token",
     "normalise_code",
     "pair_device",
     "pair_to_participant",
+    "paired_devices",
     "purge_stale",
     "renew_code",
     "require_paired",
@@ -279,6 +281,54 @@ def device_of(db: Session, *, kind: str, participant: Participant) -> DevicePair
         .order_by(DevicePairing.paired_at.desc())
         .limit(1)
     )
+
+
+def paired_devices(db: Session, *, kind: str, study_id: int) -> list[DevicePairing]:
+    """The study's live paired devices of this kind, latest paired first."""
+    return list(db.scalars(
+        select(DevicePairing)
+        .where(DevicePairing.kind == kind, DevicePairing.study_id == study_id,
+               DevicePairing.revoked_at.is_(None), DevicePairing.paired_at.is_not(None))
+        .order_by(DevicePairing.paired_at.desc(), DevicePairing.id.desc())
+    ))
+
+
+def hand_over(
+    db: Session,
+    *,
+    device: DevicePairing,
+    previous: Participant,
+    study: Study,
+    participant: Participant,
+    actor: str,
+    experimenter_id: int | None = None,
+) -> DevicePairing:
+    """Move a paired device from `previous` to `participant` of the same study in one step, keeping
+    its token (the device page carries on without a new code). Another live device of this kind
+    paired to `participant` is revoked, as in pair_device. Audits `<kind>.hand_over`; appends
+    `device.revoked` (for `previous`) and `device.paired` (for `participant`), both with the device id
+    and `handed_over: true`; commits. The caller checks that the hand-over may happen."""
+    if device.study_id != study.id or participant.study_id != study.id or device.participant_id != previous.id:
+        raise ValueError("The device, both participants and the study do not belong together.")
+    now = utcnow()
+    for other in db.scalars(select(DevicePairing).where(
+            DevicePairing.kind == device.kind, DevicePairing.participant_id == participant.id,
+            DevicePairing.revoked_at.is_(None))):
+        other.revoked_at, other.code = now, None
+    device.participant_id = participant.id
+    device.paired_at = now
+    device.label = f"{device.kind} of {participant.code}"
+    db.flush()
+    record_audit(db, actor=actor, experimenter_id=experimenter_id, action=f"{device.kind}.hand_over",
+                 study_id=study.id, target=f"participant:{participant.code}",
+                 details={"device_id": device.id, "from": previous.code})
+    payload = {"kind": device.kind, "device_id": device.id, "handed_over": True}
+    append_event(db, study_id=study.id, type="device.revoked", actor=actor, participant_id=previous.id,
+                 payload=payload)
+    append_event(db, study_id=study.id, type="device.paired", actor=actor, participant_id=participant.id,
+                 payload=payload)
+    db.commit()
+    return device
 
 
 def unpair_participant(

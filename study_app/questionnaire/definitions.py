@@ -30,7 +30,7 @@ from pydantic import (
 
 from study_app.questionnaire import rules
 from study_app.questionnaire.rules import POINT_TYPES, RATING_TYPES, DefinitionProblems, Location
-from study_app.yamlfile import YamlError, line_at, read_yaml
+from study_app.yamlfile import YamlError, line_at, pydantic_message, read_yaml
 
 ItemType = Literal["likert", "semantic_differential", "slider", "choice", "number", "text"]
 ScoringRule = Literal["mean", "sus", "tlx_raw", "tlx_weighted", "none"]
@@ -291,16 +291,7 @@ def _describe_location(data: Any, location: Location) -> str:
 
 
 def _pydantic_message(error: Mapping[str, Any]) -> str:
-    kind, location = error["type"], error["loc"]
-    if kind == "missing":
-        return f"required field '{location[-1]}' is missing"
-    if kind == "extra_forbidden":
-        return f"unknown field '{location[-1]}' (check its spelling; see docs/instruments.md for the format)"
-    message = str(error["msg"])
-    given = error.get("input")
-    if isinstance(given, str | int | float | bool) or given is None:
-        message += f" (got {given!r})"
-    return message
+    return pydantic_message(error, unknown_field_hint="check its spelling; see docs/instruments.md for the format")
 
 
 def _problems_from(exc: ValidationError, data: Any, source: str) -> list[Problem]:

@@ -21,6 +21,15 @@ class QuestionnaireConflict(QuestionnaireError):
     """The console asked for something the study design does not allow (e.g. an unknown block)."""
 
 
+class PushTooEarly(QuestionnaireConflict):
+    """The moment's block has not ended (for the end of the study: some block has not): answered 409
+    unless the console gives a reason to push anyway."""
+
+
+class TabletBusy(QuestionnaireConflict):
+    """The tablet still shows another participant's open questionnaire: answered 409."""
+
+
 class SubmissionMissingAnswers(QuestionnaireConflict):
     """A submission without every required answer (answered 422 with the missing item keys)."""
 

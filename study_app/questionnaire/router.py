@@ -10,17 +10,24 @@ Console side (login, CSRF on every POST):
   GET  /studies/{slug}/participants/{code}/questionnaires   tablet status, push buttons, responses
   POST /studies/{slug}/participants/{code}/tablet           pair the tablet showing a code
   POST /studies/{slug}/participants/{code}/tablet/unpair
+  POST /studies/{slug}/participants/{code}/tablet/take-over hand another participant's tablet to this one
   POST /studies/{slug}/participants/{code}/questionnaires   open ("push") the questionnaire of a moment
-  GET/POST /pair                                            where the tablet's QR code leads
+  GET/POST /pair                                            where the tablet's (or remote's) QR code leads
+  GET  /pair/qr.svg                                         that QR code, for the remote page
+  POST /api/tablet/language                                 the participant chose a language on the tablet
+  GET  /tablet-sw.js                                        the tablet page's service worker (offline reload)
 """
 
 from __future__ import annotations
 
+import io
+from pathlib import Path
 from typing import Annotated, Any
 
 import segno
 from fastapi import APIRouter, Form, Request, WebSocket, WebSocketDisconnect
-from fastapi.responses import JSONResponse, RedirectResponse, Response
+from fastapi.responses import FileResponse, JSONResponse, RedirectResponse, Response
+from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
@@ -42,10 +49,12 @@ from study_app.inputs import DbId, DbIdForm, clip
 from study_app.questionnaire import service
 from study_app.questionnaire.exceptions import (
     AnswerInvalid,
+    PushTooEarly,
     QuestionnaireError,
     ResponseClosed,
     ResponseNotFound,
     SubmissionMissingAnswers,
+    TabletBusy,
 )
 from study_app.questionnaire.library import get_instrument
 from study_app.questionnaire.push import console_hub_of, hub_of
@@ -69,10 +78,28 @@ def _settings(request: Request) -> Settings:
 # ---------------------------------------------------------------------------------------------- tablet
 
 
-def _qr_svg(request: Request, code: str) -> str:
-    """An inline SVG of the console address that pairs this code (scanned by the experimenter)."""
+PAIRABLE_KINDS = ("tablet", "remote")  # the device pages whose QR code leads to /pair
+SERVICE_WORKER = Path(__file__).resolve().parents[1] / "static" / "tablet-sw.js"
+
+
+def _qr(request: Request, code: str, kind: str) -> segno.QRCode:
+    """The QR code of the console address that pairs this code (scanned by the experimenter)."""
     url = f"{str(request.base_url).rstrip('/')}/pair?code={code}"
-    return segno.make(url, error="m").svg_inline(scale=5, border=2, omitsize=True)
+    if kind != "tablet":
+        url += f"&kind={kind}"
+    return segno.make(url, error="m")
+
+
+def _qr_svg(request: Request, code: str, kind: str = "tablet") -> str:
+    """The QR code as an SVG element for the page's own HTML."""
+    return _qr(request, code, kind).svg_inline(scale=5, border=2, omitsize=True)
+
+
+def _qr_svg_file(request: Request, code: str, kind: str) -> bytes:
+    """The QR code as an SVG file (an <img> needs its namespace and size, which the inline one omits)."""
+    out = io.BytesIO()
+    _qr(request, code, kind).save(out, kind="svg", scale=5, border=2, xmldecl=False, svgclass=None, lineclass=None)
+    return out.getvalue()
 
 
 def _set_token_cookie(request: Request, response: Response, token: str) -> None:
@@ -136,6 +163,33 @@ def tablet_state(request: Request, db: DbSession) -> Response:
     if state["state"] == "unpaired":
         state["qr_svg"] = _qr_svg(request, state["code"])
     return JSONResponse(state, headers={"Cache-Control": "no-store"})
+
+
+class LanguageIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    language: str = Field(pattern=r"^[a-z]{2,3}(-[A-Za-z0-9]{2,8})?$")
+
+
+@router.post("/api/tablet/language")
+def choose_language(request: Request, db: DbSession, body: LanguageIn) -> Response:
+    """The participant tapped a language: open questionnaires not answered yet switch to it, and the
+    console's next push defaults to it."""
+    try:
+        device = pairing_service.require_paired(db, request.cookies.get(TABLET_COOKIE), kind=service.TABLET)
+        switched = service.choose_language(db, device=device, language=body.language)
+    except (QuestionnaireError, DeviceError) as exc:
+        db.rollback()
+        return _tablet_error(exc)
+    console_hub_of(request.app).notify(device.participant_id or 0, "language")
+    return JSONResponse({"language": body.language, "switched": switched})
+
+
+@router.get("/tablet-sw.js")
+def tablet_service_worker() -> Response:
+    """Served from the root so that its scope can cover /t (a worker under /static/ could only
+    control /static/); never cached by the browser's HTTP cache, so a new version is found at once."""
+    return FileResponse(SERVICE_WORKER, media_type="text/javascript",
+                        headers={"Cache-Control": "no-cache", "Service-Worker-Allowed": "/t"})
 
 
 def answer_writer_of(app: Any) -> BatchWriter:
@@ -260,16 +314,19 @@ def _console_url(study: Study, participant: Participant) -> str:
 
 
 def _moments(study: Study, participant: Participant) -> list[dict[str, Any]]:
+    """Each moment's push: what it gives, and `blocker`, why it should not go out yet (or None)."""
     moments = []
     if service.instruments_for_moment(study, "block-1"):
         for block in participant.blocks:
+            moment = service.block_moment(block.period)
             moments.append(
                 {
-                    "moment": service.block_moment(block.period),
+                    "moment": moment,
                     "label": f"Questionnaire for block {block.period}",
-                    "tablet_label": service.moment_label(service.block_moment(block.period)),
+                    "tablet_label": service.moment_label(moment),
                     "block": block,
                     "instruments": service.instruments_for_moment(study, "block-1"),
+                    "blocker": service.push_blocker(participant, moment),
                 }
             )
     if service.instruments_for_moment(study, service.END_MOMENT):
@@ -280,31 +337,51 @@ def _moments(study: Study, participant: Participant) -> list[dict[str, Any]]:
                 "tablet_label": service.moment_label(service.END_MOMENT),
                 "block": None,
                 "instruments": service.instruments_for_moment(study, service.END_MOMENT),
+                "blocker": service.push_blocker(participant, service.END_MOMENT),
             }
         )
     return moments
 
 
-def _console_page(
-    request: Request, db: Session, study: Study, participant: Participant, *, error: str | None = None
-) -> Response:
+def tablet_panel(request: Request, db: Session, study: Study, participant: Participant) -> dict[str, Any]:
+    """What the participant's pages show about the tablet: its own, the study's tablets paired to
+    others (to take over), the pushes with their blockers and the languages, the remembered first."""
     device = service.tablet_of(db, participant=participant)
+    hub = hub_of(request.app)
+    moments = _moments(study, participant)
+    languages = service.offered_languages(sorted({i for m in moments for i in m["instruments"]}))
+    remembered = service.remembered_language(db, participant=participant)
+    return {
+        "device": device,
+        "listening": hub.connected(device.id) if device else 0,
+        "other_tablets": [
+            {"device": t.device, "participant": t.participant, "open": t.open_instruments,
+             "listening": hub.connected(t.device.id)}
+            for t in service.other_tablets(db, study=study, participant=participant)
+        ],
+        "moments": moments,
+        "languages": service.named_languages(languages),
+        "default_language": remembered if remembered in languages else (languages[0] if languages else None),
+    }
+
+
+def _console_page(
+    request: Request, db: Session, study: Study, participant: Participant, *, error: str | None = None,
+    status_code: int = 400,
+) -> Response:
     responses = service.responses_of(db, participant=participant)
-    all_ids = sorted({i for m in _moments(study, participant) for i in m["instruments"]})
     return render(
         request,
         "questionnaire/console.html",
-        status_code=400 if error else 200,
+        status_code=status_code if error else 200,
         error=error,
         notice=request.session.pop("tablet_notice", None),
         study=study,
         participant=participant,
-        device=device,
-        listening=hub_of(request.app).connected(device.id) if device else 0,
-        moments=_moments(study, participant),
         responses=responses,
         item_counts={r.instrument_id: len(get_instrument(r.instrument_id).items) for r in responses},
-        languages=service.offered_languages(all_ids),
+        language_name=service.language_name,
+        **tablet_panel(request, db, study, participant),
     )
 
 
@@ -359,6 +436,28 @@ def unpair(request: Request, db: DbSession, user: StudyEditor, study: CurrentStu
     return RedirectResponse(_console_url(study, participant), status_code=303)
 
 
+@router.post("/studies/{slug}/participants/{code}/tablet/take-over", dependencies=[CsrfChecked])
+def take_over(request: Request, db: DbSession, user: StudyEditor, study: CurrentStudy,
+              participant: CurrentParticipant, device_id: DbIdForm = 0) -> Response:
+    """The next participant's page takes over a tablet paired to another participant of the study,
+    in one step: no unpairing on the other's page, no new code on the tablet."""
+    try:
+        taken = service.take_over_tablet(db, study=study, participant=participant, device_id=device_id,
+                                         actor=user.username, experimenter_id=user.id)
+    except QuestionnaireError as exc:
+        db.rollback()
+        return _console_page(request, db, study, participant, error=str(exc),
+                             status_code=409 if isinstance(exc, TabletBusy) else 400)
+    hub_of(request.app).notify(device_id, "paired")
+    watchers = console_hub_of(request.app)
+    watchers.notify(taken.participant.id, "tablet-handed-over")
+    request.session["tablet_notice"] = (
+        f"Tablet {device_id} taken over from {taken.participant.code}: it is paired to {participant.code} "
+        "now and shows the waiting screen."
+    )
+    return RedirectResponse(_console_url(study, participant), status_code=303)
+
+
 @router.post("/studies/{slug}/participants/{code}/questionnaires", dependencies=[CsrfChecked])
 def open_questionnaire(
     request: Request,
@@ -368,6 +467,7 @@ def open_questionnaire(
     participant: CurrentParticipant,
     moment: Annotated[str, Form()],
     language: Annotated[str, Form()] = "",
+    override_reason: Annotated[str, Form(max_length=2000)] = "",
 ) -> Response:
     try:
         opened = service.open_questionnaires(
@@ -378,16 +478,20 @@ def open_questionnaire(
             language=language or None,
             actor=user.username,
             experimenter_id=user.id,
+            override_reason=override_reason,
         )
     except QuestionnaireError as exc:
         db.rollback()
-        return _console_page(request, db, study, participant, error=str(exc))
+        return _console_page(request, db, study, participant, error=str(exc),
+                             status_code=409 if isinstance(exc, PushTooEarly) else 400)
     device = service.tablet_of(db, participant=participant)
     reached = hub_of(request.app).notify(device.id, "questionnaire") if device else 0
     label = service.moment_label(moment)
     parts = []
     if opened.created:
-        parts.append(f"Opened {', '.join(r.instrument_id for r in opened.created)} ({label}).")
+        languages = sorted({service.language_name(r.language) for r in opened.created})
+        parts.append(f"Opened {', '.join(r.instrument_id for r in opened.created)} ({label}, "
+                     f"{', '.join(languages)}).")
     if opened.already_open:
         parts.append(f"Already open: {', '.join(r.instrument_id for r in opened.already_open)}.")
     if opened.already_submitted:
@@ -400,9 +504,26 @@ def open_questionnaire(
     return RedirectResponse(_console_url(study, participant), status_code=303)
 
 
+def _kind(kind: str) -> str:
+    return kind if kind in PAIRABLE_KINDS else "tablet"
+
+
 @router.get("/pair")
-def pair_page(request: Request, db: DbSession, user: CurrentExperimenter, code: str = "") -> Response:
-    return render(request, "questionnaire/pair.html", code=code, candidates=_pairable(db, user))
+def pair_page(request: Request, db: DbSession, user: CurrentExperimenter, code: str = "",
+              kind: str = "tablet") -> Response:
+    return render(request, "questionnaire/pair.html", code=code, kind=_kind(kind),
+                  candidates=_pairable(db, user))
+
+
+@router.get("/pair/qr.svg")
+def pair_qr(request: Request, code: str = "", kind: str = "remote") -> Response:
+    """The QR code of a device page's pairing code (the remote page shows it, as the tablet does)."""
+    try:
+        digits = pairing_service.normalise_code(code)
+    except DeviceError as exc:
+        return JSONResponse({"detail": str(exc)}, status_code=422)
+    return Response(_qr_svg_file(request, digits, _kind(kind)), media_type="image/svg+xml",
+                    headers={"Cache-Control": "no-store"})
 
 
 def _pairable(db: Session, user: Experimenter) -> list[Participant]:
@@ -417,36 +538,32 @@ def pair_from_qr(
     user: StudyWriter,
     code: Annotated[str, Form()] = "",
     participant_id: DbIdForm = 0,
+    kind: Annotated[str, Form()] = "tablet",
 ) -> Response:
+    kind = _kind(kind)
+
+    def refused(message: str) -> Response:
+        return render(request, "questionnaire/pair.html", status_code=400, error=message, code=code, kind=kind,
+                      candidates=_pairable(db, user))
+
     participant = db.get(Participant, participant_id)
     if participant is not None and participant not in _pairable(db, user):
         participant = None  # another group's study (or one the user only reads): as if unknown
     if participant is None:
-        return render(
-            request,
-            "questionnaire/pair.html",
-            status_code=400,
-            error="Choose the participant to pair the tablet to.",
-            code=code,
-            candidates=_pairable(db, user),
-        )
+        return refused(f"Choose the participant to pair the {kind} to.")
     study = studies.get_study(db, slug=participant.study.slug)
     participant = studies.get_participant(db, study=study, code=participant.code)
     try:
         device = pairing_service.pair_to_participant(
-            db, kind=service.TABLET, code=code, study=study, participant=participant, actor=user.username,
+            db, kind=kind, code=code, study=study, participant=participant, actor=user.username,
             experimenter_id=user.id, **claim_limits(request),
         )
     except DeviceError as exc:
         db.rollback()
-        return render(
-            request,
-            "questionnaire/pair.html",
-            status_code=400,
-            error=str(exc),
-            code=code,
-            candidates=_pairable(db, user),
-        )
+        return refused(str(exc))
+    if kind == "remote":  # the remote page notices by itself (it asks /remote/status every second)
+        return RedirectResponse(f"/studies/{study.slug}/participants/{participant.code}?remote_paired=1",
+                                status_code=303)
     hub_of(request.app).notify(device.id, "paired")
     request.session["tablet_notice"] = (
         f"Tablet paired to {participant.code}; it now shows the waiting screen."

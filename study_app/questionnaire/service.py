@@ -22,13 +22,16 @@ from study_app.clock import utcnow
 from study_app.devices import service as pairing_service
 from study_app.devices.models import DevicePairing
 from study_app.events.log import append_event
+from study_app.events.models import Event
 from study_app.questionnaire.definitions import Instrument
 from study_app.questionnaire.exceptions import (
     AnswerInvalid,
+    PushTooEarly,
     QuestionnaireConflict,
     ResponseClosed,
     ResponseNotFound,
     SubmissionMissingAnswers,
+    TabletBusy,
 )
 from study_app.questionnaire.library import get_instrument
 from study_app.questionnaire.models import Answer, Response
@@ -41,6 +44,7 @@ END_MOMENT = "end"
 _BLOCK_MOMENT = re.compile(r"^block-(\d{1,3})$")
 # A tablet clock this far ahead of the server is wrong; its answer times are replaced by the server's.
 _CLOCK_SLACK = timedelta(minutes=5)
+MAX_REASON = 500  # characters of an override's reason kept in the event log
 
 
 # ------------------------------------------------------------------------------------------- moments
@@ -88,6 +92,67 @@ def _block_for(participant: Participant, moment: str) -> Block | None:
     )
 
 
+def push_blocker(participant: Participant, moment: str) -> str | None:
+    """Why the questionnaire of `moment` should not be given yet, else None: a block's questionnaire
+    comes once its block has ended, the end-of-study one once the last block has (docs/tablet.md)."""
+    if moment == END_MOMENT:
+        left = [b for b in participant.blocks if b.status != "completed"]
+        if not left:
+            return None
+        states = ", ".join(f"block {b.period} {_block_state(b)}" for b in left)
+        return f"The end-of-study questionnaire comes after the last block; {states}."
+    block = _block_for(participant, moment)
+    if block is None or block.status == "completed":
+        return None
+    return f"Block {block.period} {_block_state(block)}; its questionnaire comes after the block has ended."
+
+
+def _block_state(block: Block) -> str:
+    return {"pending": "has not run yet", "running": "is still running"}.get(block.status, f"is {block.status}")
+
+
+# The names languages give themselves: what the console's choice and the tablet's buttons show.
+LANGUAGE_NAMES = {
+    "en": "English", "es": "Español", "ca": "Català", "eu": "Euskara", "gl": "Galego", "fr": "Français",
+    "de": "Deutsch", "it": "Italiano", "pt": "Português", "nl": "Nederlands",
+}
+
+
+def language_name(code: str) -> str:
+    return LANGUAGE_NAMES.get(code, code)
+
+
+def named_languages(codes: list[str]) -> list[dict[str, str]]:
+    return [{"code": code, "name": language_name(code)} for code in codes]
+
+
+def study_languages(study: Study) -> list[str]:
+    """Every language any instrument of the study's design has (the tablet's language buttons)."""
+    plan = (study.design or {}).get("instruments", {})
+    return offered_languages([*plan.get("after_each_block", []), *plan.get("end", [])])
+
+
+_LANGUAGE_EVENTS = ("questionnaire.opened", "questionnaire.language_chosen")
+
+
+def remembered_language(db: Session, *, participant: Participant) -> str | None:
+    """The language the participant last chose on the tablet, or was last given a questionnaire in:
+    the default of the next push. Read from the event log, which records both."""
+    payloads = db.scalars(
+        select(Event.payload)
+        .where(Event.study_id == participant.study_id, Event.participant_id == participant.id,
+               Event.type.in_(_LANGUAGE_EVENTS))
+        .order_by(Event.seq.desc())
+        .limit(20)
+    )
+    for payload in payloads:
+        # "asked": the language the console asked for (an instrument without it falls back to its own).
+        language = payload.get("asked", payload.get("language"))
+        if isinstance(language, str):
+            return language
+    return None
+
+
 def offered_languages(instrument_ids: list[str]) -> list[str]:
     """Languages any of the instruments has, the first instrument's first (the console's choice list)."""
     languages: list[str] = []
@@ -127,19 +192,26 @@ def open_questionnaires(
     language: str | None = None,
     actor: str,
     experimenter_id: int | None = None,
+    override_reason: str | None = None,
 ) -> Opened:
     """Open the design's instruments for this moment ("block-<period>" or "end") for the participant.
+
+    Follows the blocks: before the moment's block has ended (for "end": before every block has),
+    PushTooEarly, unless `override_reason` says why it goes out anyway; that is logged as a
+    `questionnaire.push_override` event with the reason. Without a `language`, the participant's
+    remembered one (`remembered_language`) where the instruments have it.
 
     Idempotent: an instrument already open or submitted for this moment is left as it is (the database
     holds one response per participant, moment and instrument; a double click that races another
     opening loses on that constraint and starts over). Each new response is a `questionnaire.opened`
     event; the console action is one audit row.
     """
+    args = (db, study, participant, moment, language, actor, experimenter_id, (override_reason or "").strip())
     try:
-        return _open_once(db, study, participant, moment, language, actor, experimenter_id)
+        return _open_once(*args)
     except IntegrityError:
         db.rollback()
-        return _open_once(db, study, participant, moment, language, actor, experimenter_id)
+        return _open_once(*args)
 
 
 def _open_once(
@@ -150,6 +222,7 @@ def _open_once(
     language: str | None,
     actor: str,
     experimenter_id: int | None,
+    override_reason: str,
 ) -> Opened:
     if participant.excluded:
         raise QuestionnaireConflict(f"Participant {participant.code} is excluded; open no questionnaire.")
@@ -158,17 +231,31 @@ def _open_once(
         where = "at the end" if moment == END_MOMENT else "after each block"
         raise QuestionnaireConflict(f"The study design gives no instrument {where} (see its 'instruments').")
     block = _block_for(participant, moment)
+    blocker = push_blocker(participant, moment)
+    if blocker and not override_reason:
+        raise PushTooEarly(f"Not pushed: {blocker} Push it then, or push anyway with a reason "
+                           "(the reason goes into the event log).")
     languages = offered_languages(instrument_ids)
     if language is not None and language not in languages:
         raise QuestionnaireConflict(
             f"No instrument of this moment has {language!r} texts; choose one of: {', '.join(languages)}."
         )
+    if language is None:
+        remembered = remembered_language(db, participant=participant)
+        language = remembered if remembered in languages else None
     existing = {
         r.instrument_id: r
         for r in db.scalars(
             select(Response).where(Response.participant_id == participant.id, Response.moment == moment)
         )
     }
+    overriding = bool(blocker) and any(i not in existing for i in instrument_ids)
+    if overriding:  # logged once, before what it opens (a repeated push that opens nothing is no override)
+        append_event(
+            db, study_id=study.id, type="questionnaire.push_override", actor=actor, participant_id=participant.id,
+            block_id=block.id if block else None,
+            payload={"moment": moment, "reason": override_reason[:MAX_REASON], "refused": blocker},
+        )
     created: list[Response] = []
     for instrument_id in instrument_ids:
         if instrument_id in existing:
@@ -200,9 +287,13 @@ def _open_once(
                 "instrument": instrument.id,
                 "version": instrument.version,
                 "language": chosen,
+                "asked": language,
             },
         )
         created.append(response)
+    details: dict[str, Any] = {"moment": moment, "opened": {r.instrument_id: r.language for r in created}}
+    if overriding:
+        details["override"] = override_reason[:MAX_REASON]
     record_audit(
         db,
         actor=actor,
@@ -210,7 +301,7 @@ def _open_once(
         action="questionnaire.open",
         study_id=study.id,
         target=f"participant:{participant.code}",
-        details={"moment": moment, "opened": {r.instrument_id: r.language for r in created}},
+        details=details,
     )
     db.commit()
     return Opened(
@@ -248,7 +339,15 @@ def tablet_state(db: Session, *, device: DevicePairing, ttl_s: int) -> dict[str,
     """Everything the tablet shows now: its pairing code, the waiting screen, or the open questionnaire.
 
     Never names a condition, a study or a participant code: the participant sees "Part N" only.
+    `at_ms` (the server's clock) tells the page which of two states it holds is the newer one (a
+    page reloaded offline comes from the service worker's copy, older than what it saved since).
     """
+    state = _tablet_state(db, device, ttl_s)
+    state["at_ms"] = int(utcnow().replace(tzinfo=UTC).timestamp() * 1000)
+    return state
+
+
+def _tablet_state(db: Session, device: DevicePairing, ttl_s: int) -> dict[str, Any]:
     if device.paired_at is None:
         if device.code is None or device.code_expires_at <= utcnow():
             pairing_service.renew_code(db, device, ttl_s=ttl_s)
@@ -258,7 +357,7 @@ def tablet_state(db: Session, *, device: DevicePairing, ttl_s: int) -> dict[str,
     assert device.participant_id is not None  # a paired tablet always belongs to a participant
     open_responses = _open_responses(db, device.participant_id)
     if not open_responses:
-        return {"state": "waiting"}
+        return _waiting_state(db, device)
     response = open_responses[0]
     same_moment = [r for r in open_responses if r.moment == response.moment]
     in_moment = list(
@@ -278,10 +377,122 @@ def tablet_state(db: Session, *, device: DevicePairing, ttl_s: int) -> dict[str,
         "questionnaire_index": len(in_moment) - len(same_moment) + 1,
         "questionnaire_count": len(in_moment),
         "instrument": instrument_view(instrument, response.language),
+        "languages": named_languages(list(instrument.languages)),
         "answers": {
             a.item_key: {"value": a.value.get("v"), "rev": a.change_count + 1} for a in response.answers
         },
     }
+
+
+def _waiting_state(db: Session, device: DevicePairing) -> dict[str, Any]:
+    """The screen between questionnaires, by where the participant is: "start" (nothing done yet),
+    "between" (a part is done, more to come) or "done" (every block ended and the end-of-study
+    questionnaire submitted; also for an excluded participant). "done" shows the tablet's number,
+    by which the next participant's console page takes it over."""
+    participant = db.get(Participant, device.participant_id)
+    assert participant is not None  # the pairing's foreign key
+    parts_done = sum(1 for b in participant.blocks if b.status == "completed")
+    submitted = {
+        (moment, instrument_id)
+        for moment, instrument_id in db.execute(
+            select(Response.moment, Response.instrument_id).where(
+                Response.participant_id == participant.id, Response.status == "submitted"
+            )
+        )
+    }
+    end_done = all((END_MOMENT, i) in submitted for i in instruments_for_moment(participant.study, END_MOMENT))
+    if participant.excluded or (parts_done == len(participant.blocks) and end_done):
+        stage = "done"
+    elif parts_done == 0 and not submitted:
+        stage = "start"
+    else:
+        stage = "between"
+    return {
+        "state": "waiting",
+        "stage": stage,
+        "parts_done": parts_done,
+        "parts_total": len(participant.blocks),
+        "tablet": device.id,
+        "language": remembered_language(db, participant=participant),
+        "languages": named_languages(study_languages(participant.study)),
+    }
+
+
+def choose_language(db: Session, *, device: DevicePairing, language: str) -> list[int]:
+    """The participant chose a language on the tablet: the open questionnaires not answered yet switch
+    to it (where their instrument has it), and it becomes the default of the next push. One
+    `questionnaire.language_chosen` event; returns the ids of the responses switched."""
+    participant = db.get(Participant, device.participant_id)
+    assert participant is not None  # require_paired: a paired tablet belongs to a participant
+    offered = study_languages(participant.study)
+    if language not in offered:
+        raise QuestionnaireConflict(
+            f"The study's questionnaires have no {language!r} texts; languages: {', '.join(offered)}."
+        )
+    switched = []
+    for response in _open_responses(db, participant.id):
+        if response.answers or response.language == language:
+            continue  # answered in one language only: a started questionnaire keeps its own
+        if language in get_instrument(response.instrument_id).languages:
+            response.language = language
+            switched.append(response.id)
+    append_event(
+        db, study_id=participant.study_id, type="questionnaire.language_chosen", actor=f"tablet:{device.id}",
+        participant_id=participant.id, payload={"language": language, "responses": switched},
+    )
+    db.commit()
+    return switched
+
+
+# ---------------------------------------------------------------------------------------- hand-over
+
+
+@dataclass(frozen=True)
+class OtherTablet:
+    """A tablet of the study paired to another participant, which this one's page can take over."""
+
+    device: DevicePairing
+    participant: Participant
+    open_instruments: list[str]  # that participant's questionnaires still open on it
+
+
+def other_tablets(db: Session, *, study: Study, participant: Participant) -> list[OtherTablet]:
+    found = []
+    for device in pairing_service.paired_devices(db, kind=TABLET, study_id=study.id):
+        if device.participant_id is None or device.participant_id == participant.id:
+            continue
+        holder = db.get(Participant, device.participant_id)
+        if holder is None:
+            continue
+        found.append(OtherTablet(device, holder, [r.instrument_id for r in _open_responses(db, holder.id)]))
+    return found
+
+
+def take_over_tablet(
+    db: Session, *, study: Study, participant: Participant, device_id: int, actor: str,
+    experimenter_id: int | None = None,
+) -> OtherTablet:
+    """Hand the study's tablet `device_id` from the participant it is paired to over to `participant`
+    in one step (devices.service.hand_over: audited, logged, committed). Refused while the tablet
+    shows the previous participant's open questionnaire (its unsent answers live on the tablet), and
+    for an excluded participant. Returns the tablet as it was (its previous participant)."""
+    if participant.excluded:
+        raise QuestionnaireConflict(f"Participant {participant.code} is excluded; hand them no tablet.")
+    chosen = next((t for t in other_tablets(db, study=study, participant=participant)
+                   if t.device.id == device_id), None)
+    if chosen is None:
+        raise QuestionnaireConflict(
+            f"Tablet {device_id} is not paired to another participant of this study (any more): reload the page."
+        )
+    if chosen.open_instruments:
+        raise TabletBusy(
+            f"Tablet {device_id} still shows {chosen.participant.code}'s open questionnaire "
+            f"({', '.join(chosen.open_instruments)}): let {chosen.participant.code} submit it first, or unpair "
+            f"the tablet on {chosen.participant.code}'s page if it is abandoned."
+        )
+    pairing_service.hand_over(db, device=chosen.device, previous=chosen.participant, study=study,
+                              participant=participant, actor=actor, experimenter_id=experimenter_id)
+    return chosen
 
 
 def tablet_response(db: Session, *, device: DevicePairing, response_id: int, lock: bool = False) -> Response:
@@ -523,11 +734,20 @@ def _submit_once(
 __all__ = [
     "END_MOMENT",
     "AnswerInvalid",
+    "OtherTablet",
     "Opened",
     "Submitted",
     "block_moment",
+    "choose_language",
     "language_for",
+    "language_name",
+    "named_languages",
     "offered_languages",
+    "other_tablets",
+    "push_blocker",
+    "remembered_language",
+    "study_languages",
+    "take_over_tablet",
     "instruments_for_moment",
     "moment_label",
     "open_questionnaires",

@@ -19,6 +19,7 @@ DOWNLOADS = {
     "long.csv": ("csv", "long.csv", "text/csv; charset=utf-8"),
     "wide.csv": ("csv", "wide.csv", "text/csv; charset=utf-8"),
     "scale_scores.csv": ("csv", "scale_scores.csv", "text/csv; charset=utf-8"),
+    "allocation.csv": ("csv", "allocation.csv", "text/csv; charset=utf-8"),
     "study.sav": ("sav", "study.sav", "application/x-spss-sav"),
     "tables.tex": ("tex", "tables.tex", "application/x-tex"),
     "codebook.md": ("codebook", "codebook.md", "text/markdown; charset=utf-8"),
@@ -52,10 +53,13 @@ def report_status(db: DbSession, user: CurrentExperimenter, study: CurrentStudy)
 
 # The report is a whole HTML document with its own <style> and inline SVG figures; the page shows it
 # in a sandboxed frame loaded from here, under a policy of its own: styles and data: images only, no
-# script, framed by this server's pages only (the app's strict policy would block its styles).
+# script, framed by this server's pages only (the app's strict policy would block its styles). The
+# sandbox keeps the frame's origin (allow-same-origin, no allow-scripts) so that the report page can
+# read its height and show it whole, without a scroll bar of its own; with no script allowed in the
+# frame, its origin gives the report nothing to act with.
 REPORT_VIEW_HEADERS = {
     "Content-Security-Policy": "default-src 'none'; style-src 'unsafe-inline'; img-src data:; "
-    "frame-ancestors 'self'; base-uri 'none'; form-action 'none'; sandbox",
+    "frame-ancestors 'self'; base-uri 'none'; form-action 'none'; sandbox allow-same-origin",
     "X-Frame-Options": "SAMEORIGIN",
     "Cache-Control": "no-store",
 }

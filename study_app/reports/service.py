@@ -22,111 +22,188 @@ from study_app.questionnaire.library import get_instrument
 from study_app.questionnaire.models import Answer, Response
 from study_app.reports.exceptions import NotEnoughData
 from study_app.studies.models import Block, Condition, Participant, Study
+from study_app.studies.service import allocation_record
+
+DEMOGRAPHICS = "demographics"  # the built-in instrument asked once per participant
 
 
 def analysed_instruments(study: Study) -> list[str]:
-    """The after-block instruments scored as scale means: those the ANOVAs compare across conditions."""
+    """The after-block instruments that give scores: the ANOVAs compare them across conditions.
+
+    Every scored instrument counts, whatever its rule (scale means, SUS, raw NASA-TLX); only
+    unscored ones (``scoring: none``) are left out.
+    """
     ids = study.design.get("instruments", {}).get("after_each_block", [])
-    return [i for i in ids if get_instrument(i).scoring == "mean"]
+    return [i for i in ids if get_instrument(i).scoring != "none"]
+
+
+def _prefix(study: Study) -> dict[str, str]:
+    """Per instrument, what its items' and scales' names start with: "<instrument>." when the study
+    gives several, so that one table holds them all."""
+    ids = analysed_instruments(study)
+    return {i: f"{i}." if len(ids) > 1 else "" for i in ids}
+
+
+@dataclass
+class ScoringPlan:
+    """What `analyze_study` needs to know about the instruments to score them as published."""
+
+    scoring: dict[str, str]  # scale -> "mean" | "sus" | "tlx_raw"
+    subscales: dict[str, list[str]]  # NASA-TLX: one subscale per rating, beside the overall workload
+    reverse: dict[str, tuple[int, int]]  # reverse-keyed item -> its (low, high)
+    item_ranges: dict[str, tuple[float, float]]
+    item_text: dict[str, str]
+
+
+def scoring_plan(study: Study) -> ScoringPlan:
+    """The scoring of the study's after-block instruments, named as in :func:`tidy_from_database`."""
+    plan = ScoringPlan({}, {}, {}, {}, {})
+    for instrument_id, prefix in _prefix(study).items():
+        instrument = get_instrument(instrument_id)
+        for scale in instrument.scales:
+            rule = instrument.scoring if instrument.scoring in ("sus", "tlx_raw") else "mean"
+            plan.scoring[f"{prefix}{scale.key}"] = rule
+        for item in instrument.items_in_order:
+            scale_key = instrument.scale_of(item.key)
+            if scale_key is None:
+                continue
+            name = f"{prefix}{item.key}"
+            low, high = instrument.point_range(item)
+            plan.item_ranges[name] = (float(low), float(high))
+            plan.item_text[name] = instrument.text(item)
+            if item.reverse:
+                plan.reverse[name] = (int(low), int(high))
+            if instrument.scoring == "tlx_raw":
+                # "<scale>.<rating>": a name no item or scale has, so wide exports keep one column each.
+                plan.subscales[f"{prefix}{scale_key}.{item.key}"] = [name]
+    return plan
 
 
 def tidy_from_database(db: Session, *, study: Study) -> pd.DataFrame:
-    """One row per participant x condition x item of the submitted after-block questionnaires.
+    """One row per participant x condition x rating item of the submitted after-block questionnaires.
 
-    Items are named `<instrument>.<item>` and scales `<scale>` (prefixed with the instrument when a
-    study gives several), so the same table can hold more than one instrument.
+    Items are named `<instrument>.<item>` and scales `<instrument>.<scale>` when the study gives
+    several instruments (bare `<item>` and `<scale>` with one), so one table holds them all. Every
+    rating item of a submitted questionnaire has a row, in the questionnaire's order; an unanswered
+    one has an empty value.
     """
-    instrument_ids = analysed_instruments(study)
-    rows = db.execute(
-        select(
-            Participant.code,
-            Participant.condition_order,
-            Participant.excluded,
-            Condition.code,
-            Block.period,
-            Response.instrument_id,
-            Answer.item_key,
-            Answer.value,
-        )
-        .join(Response, Response.id == Answer.response_id)
+    prefixes = _prefix(study)
+    instrument_rank = {instrument_id: i for i, instrument_id in enumerate(prefixes)}
+    where = (
+        Participant.study_id == study.id,
+        Response.status == "submitted",
+        Response.instrument_id.in_(list(prefixes)),
+    )
+    responses = db.execute(
+        select(Response.id, Participant.code, Participant.condition_order, Participant.excluded, Condition.code,
+               Block.period, Response.instrument_id)
         .join(Block, Block.id == Response.block_id)
         .join(Condition, Condition.id == Block.condition_id)
         .join(Participant, Participant.id == Response.participant_id)
-        .where(
-            Participant.study_id == study.id,
-            Response.status == "submitted",
-            Response.instrument_id.in_(instrument_ids),
-        )
-        .order_by(Participant.id, Block.period, Answer.id)
+        .where(*where)
+        .order_by(Participant.id, Block.period, Response.id)
     ).all()
-    several = len(instrument_ids) > 1
+    answers = {
+        (response_id, item_key): value
+        for response_id, item_key, value in db.execute(
+            select(Answer.response_id, Answer.item_key, Answer.value)
+            .join(Response, Response.id == Answer.response_id)
+            .join(Participant, Participant.id == Response.participant_id)
+            .where(*where)
+        )
+    }
+    # Within a block, the instruments in the design's order (not the order they were submitted in).
+    first_seen = {code: i for i, code in reversed(list(enumerate(row[1] for row in responses)))}
+    responses = sorted(responses, key=lambda row: (first_seen[row[1]], row[5], instrument_rank[row[6]]))
     records = []
-    for code, order, excluded, condition, period, instrument_id, item_key, value in rows:
+    for response_id, code, order, excluded, condition, period, instrument_id in responses:
         instrument = get_instrument(instrument_id)
-        scale = instrument.scale_of(item_key)
-        number = value.get("v") if isinstance(value, dict) else None
-        if scale is None or not isinstance(number, int | float):
-            continue  # unscored items (free text, choices) are not part of the scale analysis
-        records.append(
-            {
+        prefix = prefixes[instrument_id]
+        for item in instrument.items_in_order:
+            scale = instrument.scale_of(item.key)
+            if scale is None:
+                continue  # unscored items (free text, choices) are not part of the scale analysis
+            value = answers.get((response_id, item.key))
+            number = value.get("v") if isinstance(value, dict) else None
+            records.append({
                 "participant": code,
                 "condition": condition,
                 "period": period,
                 "order": "-".join(order),
-                "item": f"{instrument_id}.{item_key}" if several else item_key,
-                "scale": f"{instrument_id}.{scale}" if several else scale,
-                "value": float(number),
+                "item": f"{prefix}{item.key}",
+                "scale": f"{prefix}{scale}",
+                "value": float(number) if isinstance(number, int | float) and not isinstance(number, bool) else None,
                 "excluded": bool(excluded),
-            }
-        )
-    return pd.DataFrame.from_records(records, columns=TIDY_COLUMNS)
+            })
+    return pd.DataFrame.from_records(records, columns=TIDY_COLUMNS).astype({"value": "float64"})
 
 
-def demographics_from_database(db: Session, *, study: Study) -> pd.DataFrame | None:
-    """Age and gender of the included participants: entered at registration or answered on the tablet."""
+def demographics_from_database(db: Session, *, study: Study) -> tuple[pd.DataFrame | None, dict[str, str]]:
+    """Every demographic answer of the included participants, and each column's question.
+
+    One row per participant: what was entered at registration (age, gender) or else answered on the
+    tablet's demographics questionnaire (age, gender, occupation, robot experience, ...). Choice
+    answers are their labels, as a pandas Categorical in the questionnaire's order (a label typed at
+    registration matches a choice without regard to case; another text is a category of its own);
+    numbers are numbers, free text is text. None when nobody has any.
+    """
     people = db.scalars(
         select(Participant).where(Participant.study_id == study.id, Participant.excluded.is_(False))
+        .order_by(Participant.id)
     ).all()
     tablet = {
-        (participant_id, item): value.get("v")
+        (participant_id, item): value.get("v") if isinstance(value, dict) else None
         for participant_id, item, value in db.execute(
             select(Response.participant_id, Answer.item_key, Answer.value)
             .join(Answer, Answer.response_id == Response.id)
-            .where(Response.instrument_id == "demographics", Response.status == "submitted")
+            .join(Participant, Participant.id == Response.participant_id)
+            .where(Participant.study_id == study.id, Response.instrument_id == DEMOGRAPHICS,
+                   Response.status == "submitted")
         )
     }
-    records = [
-        {
-            "participant": p.code,
-            "age": p.demographics.get("age", tablet.get((p.id, "age"))),
-            "gender": p.demographics.get("gender", tablet.get((p.id, "gender"))),
-        }
-        for p in people
-    ]
-    frame = pd.DataFrame.from_records(records, columns=["participant", "age", "gender"])
-    return frame if frame["age"].notna().any() else None
+    instrument = get_instrument(DEMOGRAPHICS)
+    registered = [key for p in people for key in (p.demographics or {})]
+    columns = list(dict.fromkeys([*(item.key for item in instrument.items_in_order), *registered]))
+    text = {item.key: instrument.text(item) for item in instrument.items_in_order}
+    records = []
+    for p in people:
+        given = p.demographics or {}
+        records.append({"participant": p.code,
+                        **{key: given[key] if given.get(key) not in (None, "") else tablet.get((p.id, key))
+                           for key in columns}})
+    frame = pd.DataFrame.from_records(records, columns=["participant", *columns])
+    for item in instrument.items_in_order:
+        if item.type == "choice":
+            frame[item.key] = _as_choice(frame[item.key], instrument, item.key)
+        elif item.type == "number":
+            frame[item.key] = pd.to_numeric(frame[item.key], errors="coerce")
+    if frame.empty or frame.drop(columns="participant").isna().all().all():
+        return None, text
+    return frame, text
 
 
-def response_range(study: Study) -> tuple[float, float]:
-    """The instruments' answer range (1-7 for kirby_hri), not the range the answers happen to cover."""
-    ranges = [
-        get_instrument(i).point_range(item)
-        for i in analysed_instruments(study)
-        for item in get_instrument(i).items_in_order
-        if get_instrument(i).scale_of(item.key)
-    ]
-    return (min(low for low, _ in ranges), max(high for _, high in ranges))
+def _as_choice(values: pd.Series, instrument: Any, key: str) -> pd.Series:
+    """Choice codes (tablet) or typed labels (registration) as a Categorical of the choices' labels."""
+    labels = [instrument.choice_label(key, choice.value) for choice in instrument.item(key).choices or ()]
+    by_code = {str(choice.value): label for choice, label in zip(instrument.item(key).choices or (), labels,
+                                                                  strict=True)}
+    by_text = {label.casefold(): label for label in labels}
+
+    def label_of(value: Any) -> str | None:
+        if value is None or (isinstance(value, float) and pd.isna(value)):
+            return None
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            return by_code.get(str(int(value)), str(value))
+        text = str(value).strip()
+        return by_text.get(text.casefold(), text) or None
+
+    named = values.map(label_of)
+    extra = [v for v in pd.unique(named.dropna()) if v not in labels]
+    return pd.Series(pd.Categorical(named, categories=[*labels, *extra]), index=values.index)
 
 
 def item_texts(study: Study) -> dict[str, str]:
-    texts = {}
-    instrument_ids = analysed_instruments(study)
-    for instrument_id in instrument_ids:
-        instrument = get_instrument(instrument_id)
-        for item in instrument.items_in_order:
-            key = f"{instrument_id}.{item.key}" if len(instrument_ids) > 1 else item.key
-            texts[key] = instrument.text(item)
-    return texts
+    return scoring_plan(study).item_text
 
 
 def submitted_count(db: Session, *, study: Study) -> int:
@@ -178,6 +255,9 @@ class StudyReport:
     demographics: pd.DataFrame | None
     item_text: dict[str, str]
     agreement: dict[str, Any] | None = None
+    demographic_text: dict[str, str] = field(default_factory=dict)  # column -> its question
+    # The seed and who was allocated what, with its SHA-256 (studies.service.allocation_record).
+    allocation: dict[str, Any] | None = None
     # Rendered in memory on first request, kept per format: {"csv": {"long.csv": b"...", ...}, ...}.
     files: dict[str, dict[str, bytes]] = field(default_factory=dict)
     lock: threading.Lock = field(default_factory=threading.Lock)
@@ -194,8 +274,10 @@ class StudyReport:
                     title=self.title,
                     design=self.design,
                     demographics=self.demographics,
+                    demographic_text=self.demographic_text,
                     item_text=self.item_text,
                     agreement=self.agreement,
+                    allocation=self.allocation,
                 )
             return self.files[export_format]
 
@@ -273,22 +355,48 @@ def _compute_report(db: Session, *, study: Study) -> StudyReport:
         )
     # Participants part-way through the study are left out until all their blocks are in.
     tidy = tidy[tidy["participant"].isin(full)]
+    demographics, demographic_text = demographics_from_database(db, study=study)
+    if demographics is not None:  # the sample the report describes is the one it analyses
+        demographics = demographics[demographics["participant"].isin(full)].reset_index(drop=True)
+    plan = study.design.get("analysis", {})
+    scoring = scoring_plan(study)
+    ranges = scoring.item_ranges.values()
     analysis = analyze_study(
         tidy,
-        padjust=study.design.get("analysis", {}).get("padjust", "bonf"),
+        padjust=plan.get("padjust", "bonf"),
         conditions=[c.code for c in study.conditions],
-        threshold=study.design.get("analysis", {}).get("alpha_threshold", 0.7),
-        ss_type=int(study.design.get("analysis", {}).get("ss_type", 3)),
-        value_range=response_range(study),
+        threshold=plan.get("alpha_threshold", 0.7),
+        ss_type=int(plan.get("ss_type", 3)),
+        value_range=(min(low for low, _ in ranges), max(high for _, high in ranges)),
+        scoring=scoring.scoring,
+        subscales=scoring.subscales,
+        reverse=scoring.reverse,
+        item_ranges=scoring.item_ranges,
+        **_between_factor(plan.get("between", "order"), demographics),
     )
     return StudyReport(
         title=study.title,
         analysis=analysis,
         design=_design_summary(study),
-        demographics=demographics_from_database(db, study=study),
-        item_text=item_texts(study),
+        demographics=demographics,
+        demographic_text=demographic_text,
+        item_text=scoring.item_text,
         agreement=agreement_from_events(db, study=study),
+        allocation=allocation_record(study),
     )
+
+
+def _between_factor(between: str | None, demographics: pd.DataFrame | None) -> dict[str, Any]:
+    """`analyze_study`'s arguments for the plan's between factor: the condition order (`order`, the
+    default), a demographics answer (e.g. `robot_experience`), or none (`null`: no mixed ANOVA)."""
+    if between is None:
+        return {"mixed": False}
+    if between == "order":
+        return {}
+    values = pd.Series(dtype="object")
+    if demographics is not None and between in demographics.columns:
+        values = demographics.set_index("participant")[between]  # a choice question: a Categorical
+    return {"between_label": between, "between_values": values}
 
 
 def _design_summary(study: Study) -> dict[str, Any]:
@@ -300,7 +408,10 @@ def _design_summary(study: Study) -> dict[str, Any]:
         "Tasks": ", ".join(t["code"] for t in design.get("tasks", [])),
         "Instruments": ", ".join(design.get("instruments", {}).get("after_each_block", [])),
         "Seed": str(study.seed),
-        "Allocation table": study.allocation_hash or "not yet drawn",
+        # Over the seed and every registered participant's code, slot and order (allocation.csv,
+        # results.json): a reader recomputes it to check that no allocation was changed.
+        "Allocation hash (SHA-256)": allocation_record(study)["sha256"],
+        "Allocation table (SHA-256)": study.allocation_hash or "not yet drawn",
     }
 
 

@@ -202,6 +202,10 @@ class RobotScene:
         scene.set_up_direction("+z")
         self._server.initial_camera.position = (-2.5, -3.5, 3.0)
         self._server.initial_camera.look_at = (1.0, 0.0, 0.5)
+        # The console embeds the view in a small frame: viser's control panel (scene tree, share
+        # button) would float over the robot, so it starts folded to its title bar.
+        self._server.gui.configure_theme(show_logo=False, show_share_button=False, control_width="small")
+        self._server.gui.main_panel.minimize()
         self._build_room(scene)
         self._build_robot(scene)
         self._build_participant(scene)

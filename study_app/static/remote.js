@@ -16,13 +16,35 @@ const heartbeat = new Heartbeat((silent) => {
   else say("Link back: press again to move.");
 });
 
+// The pairing code as the tablet shows it: "123 456", and a QR code of the console's /pair address
+// for it (made by the server, as the tablet's: GET /pair/qr.svg), scanned by the experimenter.
+function showCode(code) {
+  const shown = document.getElementById("remote-code");
+  const digits = code.replace(/\D/g, "");
+  if (digits.length !== 6) return;
+  shown.textContent = `${digits.slice(0, 3)} ${digits.slice(3)}`;
+  shown.setAttribute("aria-label", `Pairing code ${digits.split("").join(" ")}`);
+  let qr = document.getElementById("remote-qr");
+  if (!qr) {
+    qr = document.createElement("img");
+    qr.id = "remote-qr";
+    qr.alt = "QR code: scan it with a device logged into the console to pair this remote";
+    Object.assign(qr.style, { display: "block", width: "220px", height: "220px", margin: "1rem auto",
+      background: "#fff", padding: "6px", borderRadius: "8px" });
+    shown.after(qr);
+  }
+  const src = `/pair/qr.svg?kind=remote&code=${digits}`;
+  if (qr.getAttribute("src") !== src) qr.setAttribute("src", src);
+}
+
 function waitForPairing() {
+  showCode(document.getElementById("remote-code").textContent);
   setInterval(async () => {
     const response = await fetch("/remote/status", { headers: { Accept: "application/json" } });
     if (!response.ok) return;
     const body = await response.json();
     if (body.paired || !body.known) location.reload();
-    else if (body.code) document.getElementById("remote-code").textContent = body.code;
+    else if (body.code) showCode(body.code);
   }, 1000);
 }
 

@@ -157,6 +157,19 @@ export function createSync(hooks) {
     scheduleRetry();
   }
 
+  // The participant's language choice; offline it is just not remembered by the server.
+  async function chooseLanguage(language) {
+    let response;
+    try {
+      response = await api("POST", "/api/tablet/language", { language });
+    } catch {
+      hooks.setOnline(false);
+      return;
+    }
+    if (response.status === 401) return reloadForNewCode();
+    fetchState();
+  }
+
   // Whatever is unsent goes now; with nothing to send, the state is fetched again.
   function resend() {
     if (pending()) flush();
@@ -185,5 +198,5 @@ export function createSync(hooks) {
     window.addEventListener("offline", () => hooks.setOnline(false));
   }
 
-  return { fetchState, flush, trySubmit, connect };
+  return { fetchState, flush, trySubmit, connect, chooseLanguage };
 }

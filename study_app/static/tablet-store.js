@@ -5,9 +5,27 @@
 //                                       queue: [keys not yet sent, in order], page, submitting}
 //   study_app.tablet.v1.layout         the layout chosen for this tablet ("list" or "paged")
 //   study_app.tablet.v1.language       the last questionnaire's language (for the waiting screen)
+//   study_app.tablet.v1.state          the last state the page showed (for a reload without network)
 const STORE_PREFIX = "study_app.tablet.v1.response.";
 const LAYOUT_KEY = "study_app.tablet.v1.layout";
 const LANGUAGE_KEY = "study_app.tablet.v1.language";
+const STATE_KEY = "study_app.tablet.v1.state";
+
+export function saveState(state) {
+  try {
+    localStorage.setItem(STATE_KEY, JSON.stringify(state));
+  } catch {
+    // full or private mode: an offline reload then shows the page's own (older) state
+  }
+}
+
+export function loadState() {
+  try {
+    return JSON.parse(localStorage.getItem(STATE_KEY) || "null");
+  } catch {
+    return null;
+  }
+}
 
 export function chooseLayout(boot) {
   try {

@@ -21,6 +21,9 @@ const UI = {
     offline: "You are offline. Your answers are kept on this tablet and will be sent when the connection returns.",
     yourAnswer: "Your answer:", notAnswered: "not answered",
     thanks: "Thank you", wait: "Please wait. The experimenter will tell you when to continue.",
+    welcome: "Welcome", begin: (n) => `This study has ${n} parts. The experimenter will tell you when to begin.`,
+    partDone: (k, n) => `Part ${k} of ${n} is done. Please wait: the experimenter will tell you when to continue.`,
+    finished: "You have finished the study. Please give this tablet back to the experimenter.",
   },
   es: {
     part: (n) => `Parte ${n}`, final: "Preguntas finales",
@@ -37,6 +40,10 @@ const UI = {
     offline: "Sin conexión. Sus respuestas se guardan en esta tableta y se enviarán cuando vuelva la conexión.",
     yourAnswer: "Su respuesta:", notAnswered: "sin responder",
     thanks: "Gracias", wait: "Espere, por favor. La persona que dirige el estudio le indicará cuándo continuar.",
+    welcome: "Le damos la bienvenida",
+    begin: (n) => `Este estudio tiene ${n} partes. La persona que dirige el estudio le indicará cuándo empezar.`,
+    partDone: (k, n) => `La parte ${k} de ${n} ha terminado. Espere, por favor: la persona que dirige el estudio le indicará cuándo continuar.`,
+    finished: "Ha terminado el estudio. Devuelva esta tableta a la persona que dirige el estudio, por favor.",
   },
   ca: {
     part: (n) => `Part ${n}`, final: "Preguntes finals",
@@ -53,6 +60,10 @@ const UI = {
     offline: "Sense connexió. Les respostes es guarden en aquesta tauleta i s'enviaran quan torni la connexió.",
     yourAnswer: "La seva resposta:", notAnswered: "sense resposta",
     thanks: "Gràcies", wait: "Esperi, si us plau. La persona que dirigeix l'estudi li dirà quan ha de continuar.",
+    welcome: "Li donem la benvinguda",
+    begin: (n) => `Aquest estudi té ${n} parts. La persona que dirigeix l'estudi li dirà quan ha de començar.`,
+    partDone: (k, n) => `La part ${k} de ${n} ha acabat. Esperi, si us plau: la persona que dirigeix l'estudi li dirà quan ha de continuar.`,
+    finished: "Ha acabat l'estudi. Si us plau, torni aquesta tauleta a la persona que dirigeix l'estudi.",
   },
 };
 let t = UI.en;
@@ -60,24 +71,74 @@ let t = UI.en;
 const $ = (id) => document.getElementById(id);
 const screens = ["unpaired", "waiting", "sending", "questionnaire"];
 
-// The page's state, {current, layout, online}, read on every call; onAnswer(key, value) on every tap.
+// The page's state, {current, layout, online}, read on every call; onAnswer(key, value) on every tap,
+// onLanguage(code) when the participant taps a language.
 let tablet = { current: null, layout: "list", online: true };
 let onAnswer = () => {};
+let onLanguage = () => {};
+let language = "en";
+let waiting = { stage: "between" }; // the last waiting state shown (redrawn when the language changes)
 
-export function bind(pageState, answerHook) {
+export function bind(pageState, answerHook, languageHook) {
   tablet = pageState;
   onAnswer = answerHook;
+  onLanguage = languageHook;
 }
 
 export function setLanguage(lang) {
-  t = UI[lang] || UI.en;
-  saveLanguage(lang);
+  language = UI[lang] ? lang : "en";
+  t = UI[language];
+  saveLanguage(language);
+  document.documentElement.lang = language;
   $("offline").textContent = t.offline;
-  for (const id of ["wait-title", "sending-title"]) $(id).textContent = t.thanks;
-  $("wait-text").textContent = t.wait;
+  $("sending-title").textContent = t.thanks;
   $("q-submit").textContent = t.submit;
   $("q-next").textContent = t.next;
   $("q-prev").textContent = t.back;
+  renderWaiting();
+  for (const button of document.querySelectorAll(".lang-button")) {
+    button.setAttribute("aria-pressed", String(button.dataset.lang === language));
+  }
+}
+
+// Language buttons (named as each language names itself), shown when there is a choice.
+function renderLanguages(container, languages) {
+  const choice = languages && languages.length > 1 ? languages : [];
+  container.hidden = choice.length === 0;
+  container.replaceChildren(...choice.map((option) => {
+    const button = el("button", { type: "button", class: "lang-button", lang: option.code, "data-lang": option.code,
+      "aria-pressed": String(option.code === language), text: option.name });
+    button.addEventListener("click", () => onLanguage(option.code));
+    return button;
+  }));
+}
+
+// ---------------------------------------------------------------------------------------- waiting
+
+// The screen between questionnaires: a welcome before anything was done, "Part k of n is done"
+// between parts, and at the end a thank-you with the tablet's number for the hand-over.
+export function showWaiting(state) {
+  waiting = state;
+  renderWaiting();
+  show("waiting");
+}
+
+function renderWaiting() {
+  const stage = waiting.stage || "between";
+  const total = waiting.parts_total || 0;
+  const done = waiting.parts_done || 0;
+  $("screen-waiting").dataset.stage = stage;
+  $("wait-title").textContent = stage === "start" ? t.welcome : t.thanks;
+  let text = t.wait;
+  if (stage === "start" && total > 1) text = t.begin(total);
+  else if (stage === "done") text = t.finished;
+  else if (stage === "between" && done > 0 && total > 0) text = t.partDone(done, total);
+  $("wait-text").textContent = text;
+  const parts = stage !== "done" && total > 1 ? Array.from({ length: total }, (_, i) => i + 1) : [];
+  $("wait-parts").replaceChildren(...parts.map((n) => el("li", { class: n <= done ? "done" : null, text: t.part(n) })));
+  $("wait-handback").hidden = stage !== "done";
+  $("wait-tablet").textContent = $("wait-tablet-again").textContent = String(waiting.tablet || "");
+  renderLanguages($("wait-languages"), stage === "done" ? [] : waiting.languages);
 }
 
 export function showOffline(offline) {
@@ -92,10 +153,11 @@ export function show(name) {
   for (const other of screens) $(`screen-${other}`).hidden = other !== name;
   if (!changed) return;
   window.scrollTo(0, 0);
-  // Screen readers and keyboards start at the new screen's heading.
+  // Screen readers and keyboards start at the new screen's heading; it takes no focus ring (a
+  // heading is not a control, and a ring drawn on it looks like an error: tablet.css).
   const heading = screen.querySelector("h1");
   heading.setAttribute("tabindex", "-1");
-  heading.focus({ preventScroll: true });
+  heading.focus({ preventScroll: true, focusVisible: false });
 }
 
 export function showSending() {
@@ -264,8 +326,17 @@ export function renderQuestionnaire() {
   container.replaceChildren(...instrument.items.map(
     (item, index) => renderItem(item, index, instrument.items.length, !everyRequired)));
   $("q-missing").hidden = true;
+  const answered = Object.keys(tablet.current.store.answers).length > 0;
+  renderLanguages($("q-languages"), answered ? [] : tablet.current.languages);
+  $("q-languages").classList.remove("spent");
   refreshValues();
   showPage();
+}
+
+// The language can change until the first answer: a questionnaire is answered in one language. The
+// buttons then go invisible but keep their room, so nothing moves under the participant's finger.
+function lockLanguageChoice() {
+  if (Object.keys(tablet.current.store.answers).length > 0) $("q-languages").classList.add("spent");
 }
 
 export function refreshValues() {
@@ -364,6 +435,7 @@ export function showAnswered(key) {
   node.removeAttribute("aria-invalid");
   node.querySelector(".q-error").hidden = true;
   if (!tablet.current.instrument.items.some((item) => missingItem(item))) hideMissing();
+  lockLanguageChoice();
   updateProgress();
 }
 

@@ -6,8 +6,12 @@
 // localStorage merged with what the server has. Submitting carries a submission id made on this
 // tablet once per questionnaire, so a double tap or a resend after reconnecting stores one response.
 // The screens are drawn by tablet-view.js; this module holds what is open and wires the three.
+// After its first load the page also opens without a network: a service worker (/tablet-sw.js)
+// keeps a copy of it and its files, and the last state shown is kept here (tablet-store.js), so an
+// offline reload shows the questionnaire (or waiting screen) it showed, with the offline notice.
 import {
-  chooseLayout, dropStores, loadLanguage, mergeServerAnswers, openStore, recordAnswer, saveStore,
+  chooseLayout, dropStores, loadLanguage, loadState, mergeServerAnswers, openStore, recordAnswer, saveState,
+  saveStore,
 } from "/static/tablet-store.js";
 import { createSync } from "/static/tablet-network.js";
 import * as view from "/static/tablet-view.js";
@@ -33,7 +37,7 @@ const sync = createSync({
   sending: view.showSending,
   submitted() {
     tablet.current = null;
-    view.show("waiting");
+    view.showWaiting({ stage: "between" }); // "Thank you, please wait" until the state says more
   },
   submitRejected(store, body) {
     store.submitting = false;
@@ -51,6 +55,7 @@ const sync = createSync({
 });
 
 function applyState(state) {
+  saveState(state);
   view.clearExpiry();
   if (state.state === "unpaired") {
     tablet.current = null;
@@ -60,14 +65,20 @@ function applyState(state) {
   if (state.state === "waiting") {
     tablet.current = null;
     dropStores(); // nothing is open, so everything kept here was submitted
-    view.show("waiting");
+    const first = state.languages && state.languages.length ? state.languages[0].code : loadLanguage();
+    view.setLanguage(state.language || first);
+    view.showWaiting(state);
     return;
   }
   const current = tablet.current;
   if (current && current.responseId === state.response_id) {
     mergeServerAnswers(current.store, state.answers);
     saveStore(current.store);
-    if (!current.store.submitting) view.refreshValues();
+    if (current.instrument.language !== state.instrument.language) {
+      current.instrument = state.instrument; // the participant chose another language
+      view.setLanguage(state.instrument.language);
+      if (!current.store.submitting) view.renderQuestionnaire();
+    } else if (!current.store.submitting) view.refreshValues();
     return;
   }
   openQuestionnaire(state);
@@ -84,6 +95,7 @@ function openQuestionnaire(state) {
     partNumber: state.part_number,
     index: state.questionnaire_index,
     count: state.questionnaire_count,
+    languages: state.languages,
     store,
   };
   view.setLanguage(state.instrument.language);
@@ -101,6 +113,15 @@ function answer(key, value) {
   if (!recordAnswer(tablet.current.store, key, value)) return;
   view.showAnswered(key);
   sync.flush();
+}
+
+// A language tapped: the tablet's words change at once; the server switches the open questionnaire
+// (if nothing is answered yet) and remembers the choice for the next one, then the state is fetched.
+function chooseLanguage(code) {
+  const current = tablet.current;
+  if (current && Object.keys(current.store.answers).length) return;
+  view.setLanguage(code);
+  sync.chooseLanguage(code);
 }
 
 $("q-form").addEventListener("submit", (event) => {
@@ -135,9 +156,17 @@ $("q-prev").addEventListener("click", () => view.goToPage(Math.max(0, tablet.cur
 
 // ---------------------------------------------------------------------------------------------- start
 
-view.bind(tablet, answer);
+view.bind(tablet, answer, chooseLanguage);
 history.replaceState(null, "", location.pathname); // no history entries: "back" cannot reach answers
 view.setLanguage(loadLanguage());
 setOnline(navigator.onLine);
-applyState(boot.state);
+// A page from the service worker's copy embeds the state of its own load; what was shown since is newer.
+const kept = loadState();
+const newer = kept && kept.at_ms > (boot.state.at_ms || 0);
+applyState(newer ? kept : boot.state);
 sync.connect();
+if (newer || !navigator.onLine) sync.fetchState(); // fails offline: the notice stays until the network returns
+if ("serviceWorker" in navigator) {
+  // Only in a secure context (HTTPS, or localhost): on plain HTTP the page works as before, online.
+  navigator.serviceWorker.register("/tablet-sw.js", { scope: "/t" }).catch(() => {});
+}

@@ -2,6 +2,7 @@
 // Observers get the same page with every control disabled; the server refuses their messages anyway.
 import { Heartbeat } from "/static/heartbeat.js";
 import { consoleProtocols, openSocket } from "/static/socket.js";
+import { wirePairing } from "/static/wizard-devices.js";
 import { drawTopView, TrailRecorder } from "/static/wizard-topview.js";
 
 const config = JSON.parse(document.getElementById("wz-config").textContent);
@@ -10,7 +11,7 @@ const isWizard = config.role === "wizard";
 
 const state = {
   snapshot: null, commands: [], robot: null, prediction: null, autoTimer: null,
-  serverOffsetMs: 0, socket: null, link: null, events: [], connected: false,
+  serverOffsetMs: 0, socket: null, link: null, events: [], connected: false, live: false,
 };
 const trail = new TrailRecorder(4000);
 // Only a console that can move the robot beats; the server stops its motions if the beat stops.
@@ -27,7 +28,8 @@ function connect() {
   const query = new URLSearchParams({ observe: config.observe ? "1" : "0" });
   return openSocket(`${config.ws_path}?${query}`, {
     protocols: consoleProtocols(),
-    onConnecting(socket) { state.socket = socket; setLink("connecting"); },
+    // Only the first connection says "connecting": a retry after a drop stays "offline" until hello.
+    onConnecting(socket) { state.socket = socket; if (!state.connectedOnce) setLink("connecting"); },
     onMessage(e) {
       heartbeat.heard();
       if (!heartbeat.isEcho(e.data)) handle(JSON.parse(e.data));
@@ -42,28 +44,47 @@ function connect() {
 }
 
 function send(message) {
-  if (!state.link || !state.link.send(JSON.stringify(message))) {
-    toast("Not connected to the server; the command was not sent.");
+  if (!state.live || !state.link || !state.link.send(JSON.stringify(message))) {
+    toast("Not connected to the server: nothing was sent. (The server stops the robot itself when it loses this console.)",
+      "link");
     return false;
   }
   return true;
 }
 
+const LINK_TEXT = {
+  connecting: "connecting…", live: "live", offline: "offline: reconnecting", refused: "not allowed: log in again",
+  silent: "no answer from the server",
+};
+
 function setLink(kind) {
   const el = $("wz-link");
   el.dataset.state = kind;
-  el.textContent = {
-    connecting: "connecting…", live: "live", offline: "offline: reconnecting", refused: "not allowed: log in again",
-    silent: "no answer from the server",
-  }[kind];
-  // Without a live link the last robot state shown may be long over: say it is unknown.
-  if (kind !== "live") showRobotUnknown();
+  el.textContent = LINK_TEXT[kind];
+  const wasLive = state.live;
+  state.live = kind === "live";
+  // Without a live link whatever the page shows about the robot may be long over: it says so and
+  // greys it out until the server's fresh state arrives (hello after a reconnect, or the next
+  // message once a silent link is heard again).
+  document.body.classList.toggle("wz-stale", !state.live);
+  $("wz-stale-note").hidden = state.live;
+  if (!state.live) showRobotUnknown(kind);
+  else clearToast("link");
+  if (wasLive !== state.live) refreshControls();
+}
+
+// Buttons follow the link as well as the block: none of them can do anything without it. Stop stays
+// pressable (it says why nothing was sent).
+function refreshControls() {
+  document.querySelectorAll("#wz-buttons button").forEach((b) => { b.disabled = !isWizard || !state.live; });
+  if (state.snapshot) applyControls(state.snapshot);
+  $("wz-accept").disabled = $("wz-reject").disabled = !isWizard || !state.live;
 }
 
 function handle(msg) {
   switch (msg.type) {
     case "hello":
-      state.connected = true;
+      state.connected = state.connectedOnce = true;
       setLink("live");
       if (isWizard) heartbeat.attach(state.socket, msg.heartbeat_ms);
       state.commands = msg.commands;
@@ -71,7 +92,7 @@ function handle(msg) {
       applySnapshot(msg.snapshot);
       loadEvents();  // after a reconnect: the events logged while this console was away
       break;
-    case "snapshot": applySnapshot(msg.snapshot); break;
+    case "snapshot": clearToast("server"); applySnapshot(msg.snapshot); break;
     case "robot.state": applyRobot(msg.state); break;
     case "event": addEvent(msg.event); break;
     case "prediction": showPrediction(msg.prediction); break;
@@ -94,9 +115,7 @@ function applySnapshot(snap) {
   badge.className = `badge ${status}`;
   const trials = snap.trials;
   const current = trials.find((t) => t.position === snap.current_position) || null;
-  const running = trials.find((t) => t.status === "running") || null;
-  $("wz-prompt").textContent = status === "pending" ? "Start the block to give the first task."
-    : current ? current.prompt : "All trials done: complete the block.";
+  $("wz-prompt").textContent = promptText(status, current);
   $("wz-prompt").dataset.task = current ? current.task : "";
   $("wz-trial-count").textContent = current ? `trial ${current.position} of ${trials.length}` : "";
   const list = $("wz-trials");
@@ -104,10 +123,11 @@ function applySnapshot(snap) {
     const li = document.createElement("li");
     li.dataset.status = t.status;
     li.dataset.position = t.position;
+    if (t.outcome) li.dataset.outcome = t.outcome;
     li.className = t.position === snap.current_position ? "current" : "";
     li.textContent = `${t.prompt} `;
     const small = document.createElement("small");
-    small.textContent = t.status + (t.outcome && t.outcome !== t.status ? ` (${t.outcome})` : "") + (t.flagged ? " ⚑" : "");
+    small.textContent = (t.status === "completed" && t.outcome ? t.outcome : t.status) + (t.flagged ? " ⚑" : "");
     li.append(small);
     if (t.note) li.title = t.note;
     return li;
@@ -116,18 +136,40 @@ function applySnapshot(snap) {
   $("wz-block-start").hidden = status !== "pending";
   $("wz-block-complete").hidden = status !== "running";
   $("wz-block-complete").classList.toggle("primary", allDone);
-  setEnabled("wz-trial-start", status === "running" && !running && !!current);
-  setEnabled("wz-trial-complete", !!running);
-  setEnabled("wz-trial-skip", status === "running" && !!current);
-  setEnabled("wz-flag", status === "running" && !!current);
+  $("wz-next").hidden = status !== "completed";  // the way on: the block's questionnaire, the next block
+  applyControls(snap);
   if (snap.robot) applyRobot(snap.robot);
   showPrediction(snap.prediction);
   applyAuto(snap.auto_accept);
 }
 
-function setEnabled(id, on) { $(id).disabled = !isWizard || !on; }
+function promptText(status, current) {
+  if (status === "pending") return "Start the block to give the first task.";
+  if (status === "completed") {
+    return `Part ${config.period} is complete.` + (config.questionnaire ? " Next: its questionnaire on the tablet." : "");
+  }
+  return current ? current.prompt : "All trials done: complete the block.";
+}
+
+function applyControls(snap) {
+  const status = snap.block.status;
+  const current = snap.trials.find((t) => t.position === snap.current_position) || null;
+  const running = snap.trials.find((t) => t.status === "running") || null;
+  setEnabled("wz-block-start", status === "pending");
+  setEnabled("wz-block-complete", status === "running");
+  setEnabled("wz-trial-start", status === "running" && !running && !!current);
+  for (const id of ["wz-trial-complete", "wz-trial-partial", "wz-trial-failure"]) setEnabled(id, !!running);
+  setEnabled("wz-trial-skip", status === "running" && !!current);
+  setEnabled("wz-flag", status === "running" && !!current);
+}
+
+function setEnabled(id, on) { $(id).disabled = !isWizard || !on || !state.live; }
 
 function trialAction(action, extra = {}) { send({ type: "trial", action, ...extra }); }
+
+// Ends the running trial with an outcome (success, partial, failure); the note field, if filled,
+// goes with it as the reason.
+function completeTrial(outcome) { trialAction("complete", { outcome, ...noteField() }); }
 
 function tickTimer() {
   const snap = state.snapshot;
@@ -158,7 +200,7 @@ function renderButtons() {
       k.textContent = c.shortcut.toUpperCase();
       b.append(k);
     }
-    b.disabled = !isWizard;
+    b.disabled = !isWizard || !state.live;
     return b;
   }));
   document.querySelectorAll('button[data-command="stop"]').forEach((b) => { b.disabled = !isWizard; });
@@ -180,6 +222,8 @@ function decide(decision) {
 // ---------------------------------------------------------------- suggestions
 
 function showPrediction(p) {
+  // A suggestion left over from a block that has ended can no longer be accepted: not shown.
+  if (state.snapshot && state.snapshot.block.status !== "running") p = null;
   state.prediction = p || null;
   clearInterval(state.autoTimer);
   $("wz-suggestion").hidden = !p;
@@ -197,8 +241,8 @@ function showPrediction(p) {
     tick();
     state.autoTimer = setInterval(tick, 100);
   }
-  $("wz-accept").disabled = !isWizard;
-  $("wz-reject").disabled = !isWizard;
+  $("wz-accept").disabled = !isWizard || !state.live;
+  $("wz-reject").disabled = !isWizard || !state.live;
 }
 
 function applyAuto(auto) {
@@ -212,9 +256,10 @@ function applyAuto(auto) {
 
 const DEG = 180 / Math.PI;
 
-function showRobotUnknown() {
-  document.querySelector('[data-robot="running_command"]').textContent = "unknown (no link)";
-  document.querySelector('[data-robot="connected"]').textContent = "unknown";
+function showRobotUnknown(kind) {
+  const why = kind === "silent" ? "no answer" : kind === "connecting" ? "connecting" : "offline";
+  document.querySelector('[data-robot="running_command"]').textContent = `unknown (${why})`;
+  document.querySelector('[data-robot="connected"]').textContent = `unknown (${why})`;
   document.querySelectorAll("[data-command].running").forEach((b) => b.classList.remove("running"));
 }
 
@@ -229,6 +274,7 @@ function showPresence(connections) {
 
 function applyRobot(s) {
   state.robot = s;
+  if (!state.live) return;  // kept for when the link is back; the page shows "unknown" meanwhile
   const set = (key, text) => { document.querySelector(`[data-robot="${key}"]`).textContent = text; };
   set("x_m", s.x_m.toFixed(2));
   set("y_m", s.y_m.toFixed(2));
@@ -293,13 +339,23 @@ function addEvent(e) {
 
 // ---------------------------------------------------------------- feedback
 
+// One toast at a time, over the page (position: fixed). `cause` says when it is moot: "link" when the
+// link is back, "server" (a refused message) when the block's state changes or after a while.
 let toastTimer = null;
-function toast(text) {
+function toast(text, cause = "server") {
   const el = $("wz-toast");
-  el.textContent = text;
+  $("wz-toast-text").textContent = text;
+  el.dataset.cause = cause;
   el.hidden = false;
   clearTimeout(toastTimer);
-  toastTimer = setTimeout(() => { el.hidden = true; }, 6000);
+  toastTimer = setTimeout(() => clearToast(), cause === "link" ? 10000 : 6000);
+}
+
+function clearToast(cause) {
+  const el = $("wz-toast");
+  if (cause && el.dataset.cause !== cause) return;
+  clearTimeout(toastTimer);
+  el.hidden = true;
 }
 
 // ---------------------------------------------------------------- input
@@ -321,8 +377,10 @@ function onKey(e) {
   if (e.key === "Backspace" && state.prediction) { e.preventDefault(); decide("reject"); return; }
   const key = e.key.toLowerCase();
   if (key === "n") { e.preventDefault(); trialAction("start"); return; }
-  if (key === "c") { e.preventDefault(); trialAction("complete"); return; }
-  if (key === "k") { e.preventDefault(); trialAction("skip"); return; }
+  if (key === "c") { e.preventDefault(); completeTrial("success"); return; }
+  if (key === "p") { e.preventDefault(); completeTrial("partial"); return; }
+  if (key === "x") { e.preventDefault(); completeTrial("failure"); return; }
+  if (key === "k") { e.preventDefault(); trialAction("skip", noteField()); return; }
   const match = state.commands.find((c) => c.shortcut && c.shortcut.toLowerCase() === key && c.name !== "stop");
   if (match) { e.preventDefault(); command(match.name); }
 }
@@ -342,7 +400,9 @@ function wire() {
     send({ type: "block", action: "complete", force: open });
   });
   $("wz-trial-start").addEventListener("click", () => trialAction("start"));
-  $("wz-trial-complete").addEventListener("click", () => trialAction("complete"));
+  document.querySelectorAll("[data-outcome]").forEach((b) => {
+    b.addEventListener("click", () => completeTrial(b.dataset.outcome));
+  });
   $("wz-trial-skip").addEventListener("click", () => trialAction("skip", noteField()));
   $("wz-flag-form").addEventListener("submit", (e) => {
     e.preventDefault();
@@ -358,7 +418,14 @@ function wire() {
     send({ type: "auto_accept", enabled: $("wz-auto-enabled").checked,
       threshold: Number($("wz-auto-threshold").value), veto_ms: Number($("wz-auto-veto").value) });
   });
+  $("wz-toast-close").addEventListener("click", () => clearToast());
   if (!isWizard) document.querySelectorAll("[data-control] button, [data-control] input").forEach((el) => { el.disabled = true; });
+  // Pairing is a fetch: the page stays, and so does its socket (the robot keeps its supervisor).
+  wirePairing(config.pair_url, (paired) => {
+    if (paired.kind === "camera") $("wz-camera").hidden = false;
+    const line = document.querySelector(`[data-device-line="${paired.kind}"]`);
+    if (line) line.textContent = "";
+  });
 }
 
 function noteField() {

@@ -17,7 +17,7 @@ from __future__ import annotations
 import hashlib
 import json
 from collections import Counter
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import TypedDict
 
 # Recorded in every table hash: bump it whenever the dealing or the shuffle changes, so that a stored
@@ -113,6 +113,41 @@ def table_hash(
         _require_int(seed, "seed")
     document = {"algorithm": ALGORITHM, "conditions": names, "seed": seed, "table": rows}
     return hashlib.sha256(_canonical_json(document)).hexdigest()
+
+
+class AllocatedParticipant(TypedDict):
+    """One registered participant in the allocation document: code, slot and condition order."""
+
+    code: str
+    slot: int
+    order: list[str]
+
+
+def participant_allocation(
+    *, seed: int, conditions: Sequence[str], participants: Iterable[AllocatedParticipant]
+) -> dict[str, object]:
+    """Return the canonical document of who was allocated what: seed, conditions and, per participant
+    code (sorted), the slot and condition order.
+
+    Unlike :func:`table_hash`'s table (the slots drawn in advance), this records the allocation that
+    happened, so its hash (:func:`allocation_hash`) changes with every registration and pins down the
+    allocation behind a report: the slot also fixes the task orders (:func:`task_order`).
+    """
+    _require_int(seed, "seed")
+    names = list(_validated_conditions(conditions))
+    rows: list[AllocatedParticipant] = []
+    for person in participants:
+        _require_int(person["slot"], "slot")
+        rows.append({"code": str(person["code"]), "slot": person["slot"],
+                     "order": _validated_row(person["order"], person["slot"])})
+    rows.sort(key=lambda row: row["code"])
+    return {"algorithm": ALGORITHM, "seed": seed, "conditions": names, "participants": rows}
+
+
+def allocation_hash(document: Mapping[str, object]) -> str:
+    """Return the SHA-256 hex digest of an allocation document's canonical JSON (sorted keys, no
+    spaces, UTF-8), as anyone can recompute it from the document in the exports."""
+    return hashlib.sha256(_canonical_json(dict(document))).hexdigest()
 
 
 def task_order(tasks: Sequence[str], *, seed: int, slot: int, period: int) -> list[str]:

@@ -16,3 +16,7 @@ class StudyConflict(StudyError):
 
 class ParticipantBusy(StudyConflict):
     """The participant's block is running: their data is still being written."""
+
+
+class SeedLocked(StudyConflict):
+    """The seed cannot change: participants were allocated from it."""

@@ -5,21 +5,24 @@ from typing import Annotated
 
 from fastapi import APIRouter, Form, Request, UploadFile
 from fastapi.responses import RedirectResponse, Response
+from pydantic import ValidationError
 
 from study_app.auth.dependencies import CsrfChecked, CurrentExperimenter, StudyWriter
 from study_app.auth.models import Experimenter
 from study_app.db import DbSession
-from study_app.studies import membership, service
+from study_app.questionnaire.router import tablet_panel  # the participant page's tablet panel
+from study_app.studies import deletion, membership, service
 from study_app.studies.dependencies import (
     CurrentParticipant,
     CurrentStudy,
     StudyEditor,
     StudyManager,
 )
-from study_app.studies.exceptions import ParticipantBusy, StudyConflict, StudyError
+from study_app.studies.exceptions import ParticipantBusy, SeedLocked, StudyConflict, StudyError
 from study_app.studies.models import STUDY_ROLES, Study
 from study_app.studies.schemas import canonical_participant_code
 from study_app.templating import render
+from study_app.yamlfile import YamlError, validation_problems
 
 router = APIRouter()
 MAX_DESIGN_BYTES = 256 * 1024
@@ -38,21 +41,40 @@ def studies_page(request: Request, db: DbSession, user: CurrentExperimenter) -> 
     )
 
 
-def _studies_page_with_error(request: Request, db: DbSession, user: Experimenter, message: str) -> Response:
+def _studies_page_with_error(request: Request, db: DbSession, user: Experimenter, message: str,
+                             problems: list[str] | None = None) -> Response:
     return render(
         request,
         "studies/list.html",
         status_code=400,
         error=message,
+        error_list=problems or [],
         studies=membership.visible_studies(db, user=user),
         presets=service.list_presets(),
     )
 
 
+def _creation_refused(request: Request, db: DbSession, user: Experimenter, exc: ValueError) -> Response:
+    """A design that cannot become a study: every problem, in plain words (never pydantic's own text)."""
+    if isinstance(exc, YamlError) and len(exc.problems) > 1:
+        return _studies_page_with_error(request, db, user, f"{exc.filename}: {len(exc.problems)} problems; "
+                                        "no study was created.", exc.problem_lines())
+    if isinstance(exc, ValidationError):  # the slug or title typed over a preset's
+        problems = [message for _, message in validation_problems(exc)]
+        if len(problems) == 1:
+            return _studies_page_with_error(request, db, user, f"No study was created: {problems[0]}")
+        return _studies_page_with_error(request, db, user, f"No study was created: {len(problems)} problems.",
+                                        problems)
+    return _studies_page_with_error(request, db, user, str(exc))
+
+
 def _study_page(request: Request, db: DbSession, study: Study, *, status_code: int = 200,
-                error: str | None = None, notice: str | None = None) -> Response:
+                error: str | None = None, notice: str | None = None,
+                form: dict[str, str] | None = None) -> Response:
+    # form: the registration form's inputs, given back after a refusal so nothing has to be typed again.
     return render(request, "studies/detail.html", status_code=status_code, error=error, notice=notice,
-                  study=study, balance=service.order_balance(study),
+                  form=form or {}, age_range=service.age_range(), next_code=service.next_participant_code(study),
+                  study=study, balance=service.order_balance(study), allocation=service.allocation_record(study),
                   members=membership.members_of(db, study=study), study_roles=STUDY_ROLES)
 
 
@@ -71,7 +93,7 @@ def create_from_preset(
         design = type(design).model_validate({**design.model_dump(), **overrides})
         study = service.create_study(db, design=design, actor=user.username, experimenter_id=user.id)
     except ValueError as exc:  # StudyError, YamlError and pydantic's ValidationError are ValueErrors
-        return _studies_page_with_error(request, db, user, str(exc))
+        return _creation_refused(request, db, user, exc)
     return RedirectResponse(f"/studies/{study.slug}", status_code=303)
 
 
@@ -91,13 +113,37 @@ async def create_from_yaml(
     except UnicodeDecodeError:
         return _studies_page_with_error(request, db, user, f"{design.filename}: not UTF-8 text.")
     except ValueError as exc:
-        return _studies_page_with_error(request, db, user, str(exc))
+        return _creation_refused(request, db, user, exc)
     return RedirectResponse(f"/studies/{study.slug}", status_code=303)
 
 
 @router.get("/studies/{slug}")
 def study_page(request: Request, db: DbSession, user: CurrentExperimenter, study: CurrentStudy) -> Response:
     return _study_page(request, db, study, notice=request.session.pop("study_notice", None))
+
+
+@router.post("/studies/{slug}/seed", dependencies=[CsrfChecked])
+def change_seed(
+    request: Request,
+    db: DbSession,
+    user: StudyEditor,
+    study: CurrentStudy,
+    seed: Annotated[str, Form()] = "",
+    draw: Annotated[str, Form()] = "",
+) -> Response:
+    """Type a seed, or draw a new one (the `draw` button); refused (409) once a participant is allocated."""
+    slug = study.slug
+    old = study.seed
+    try:
+        new = service.set_seed(db, study=study, seed=None if draw else service.seed_from_form(seed),
+                               actor=user.username, experimenter_id=user.id)
+    except StudyError as exc:
+        db.rollback()
+        return _study_page(request, db, service.get_study(db, slug=slug),
+                           status_code=409 if isinstance(exc, SeedLocked) else 400, error=str(exc))
+    request.session["study_notice"] = (f"The seed is now {new} (was {old})." if new != old
+                                       else f"The seed stays {new}.")
+    return RedirectResponse(f"/studies/{slug}", status_code=303)
 
 
 @router.post("/studies/{slug}/participants", dependencies=[CsrfChecked])
@@ -112,7 +158,7 @@ def register(
 ) -> Response:
     slug = study.slug
     try:
-        service.register_participant(
+        participant = service.register_participant(
             db,
             study=study,
             actor=user.username,
@@ -123,15 +169,20 @@ def register(
     except StudyError as exc:
         db.rollback()
         study = service.get_study(db, slug=slug)
-        return _study_page(request, db, study, status_code=400, error=str(exc))
+        return _study_page(request, db, study, status_code=400, error=str(exc),
+                           form={"code": code, "age": age, "gender": gender})
+    request.session["study_notice"] = (
+        f"{participant.code} registered: slot {participant.slot}, order {' → '.join(participant.condition_order)}."
+    )
     return RedirectResponse(f"/studies/{slug}", status_code=303)
 
 
 @router.get("/studies/{slug}/participants/{code}")
 def participant_page(
-    request: Request, user: CurrentExperimenter, study: CurrentStudy, participant: CurrentParticipant
+    request: Request, db: DbSession, user: CurrentExperimenter, study: CurrentStudy, participant: CurrentParticipant
 ) -> Response:
-    return render(request, "studies/participant.html", study=study, participant=participant)
+    return render(request, "studies/participant.html", study=study, participant=participant,
+                  **tablet_panel(request, db, study, participant))
 
 
 @router.post("/studies/{slug}/participants/{code}/exclude", dependencies=[CsrfChecked])
@@ -155,6 +206,7 @@ def exclude(
             error=str(exc),
             study=study,
             participant=participant,
+            **tablet_panel(request, db, study, participant),
         )
     return RedirectResponse(f"/studies/{study.slug}/participants/{participant.code}", status_code=303)
 
@@ -249,3 +301,29 @@ def remove_member(
     # An owner who left a study can no longer see it: back to their list of studies.
     left = username.strip() == user.username and user.role != "admin"
     return _change_members(request, db, study, change, back="/studies" if left else None)
+
+
+# ---------------------------------------------------------------- deleting a study (owners and admins)
+
+
+@router.post("/studies/{slug}/delete", dependencies=[CsrfChecked])
+def delete_study(
+    request: Request, db: DbSession, user: StudyManager, study: CurrentStudy,
+    confirm: Annotated[str, Form()] = "",
+) -> Response:
+    """The whole study and its data (studies.deletion); a study that holds data needs its name typed."""
+    slug, title = study.slug, study.title
+    live = getattr(request.app.state, "live", None)
+    try:
+        counts = deletion.delete_study(db, request.app.state.settings, study=study, confirm=confirm,
+                                       actor=user.username, experimenter_id=user.id,
+                                       busy_block_ids=set(live.sessions) if live is not None else set())
+    except StudyError as exc:
+        db.rollback()
+        return _study_page(request, db, service.get_study(db, slug=slug),
+                           status_code=409 if isinstance(exc, StudyConflict) else 400, error=str(exc))
+    request.session["studies_notice"] = (
+        f"Deleted the study {title} ({slug}): {counts['participants']} participants, {counts['responses']} "
+        f"questionnaire responses, {counts['recording_files']} recording files and {counts['events']} logged events."
+    )
+    return RedirectResponse("/studies", status_code=303)

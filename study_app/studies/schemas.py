@@ -20,6 +20,7 @@ def _deg(radians: float) -> float:
     return round(math.degrees(radians), 9)
 
 SLUG_RE = r"^[a-z0-9][a-z0-9-]{1,62}$"
+MAX_SEED = 2**31 - 1  # seeds are 0..2^31-1: an int column on every database
 CODE_RE = r"^[a-z][a-z0-9_]{0,31}$"  # condition, task and command codes (participant codes: below)
 
 # Participant codes have their own rule. Canonical form: upper case, so `p01` is `P01`; a study holds
@@ -83,7 +84,9 @@ class InstrumentPlan(_Strict):
 class AnalysisPlan(_Strict):
     padjust: Literal["bonf", "holm", "none"] = "bonf"
     alpha_threshold: float = Field(default=0.7, gt=0, lt=1)
-    between: Literal["order", None] = "order"
+    # The mixed ANOVA's between factor: the condition order, a choice question of the demographics
+    # instrument (e.g. robot_experience; gender is also asked at registration), or null (none).
+    between: str | None = Field(default="order", max_length=64)
     # Sums of squares of the mixed ANOVA: 3 as SPSS, JASP and afex report it; 2 weights groups by size.
     ss_type: Literal[2, 3] = 3
 
@@ -100,7 +103,10 @@ class StudyDesign(_Strict):
     slug: str = Field(pattern=SLUG_RE)
     title: str = Field(min_length=1, max_length=200)
     description: str = ""
-    seed: int = Field(ge=0, lt=2**31)
+    # The allocation's seed. A design that states one keeps it (a study meant to repeat another's
+    # allocation); without one, the study draws its own when it is created (service.create_study),
+    # so studies made from the same preset or file never share an allocation table.
+    seed: int | None = Field(default=None, ge=0, le=MAX_SEED)
     planned_participants: int = Field(default=16, ge=1, le=10000)
     conditions: list[ConditionSpec] = Field(min_length=1, max_length=8)
     tasks: list[TaskSpec] = Field(min_length=1)
@@ -108,6 +114,15 @@ class StudyDesign(_Strict):
     analysis: AnalysisPlan = Field(default_factory=AnalysisPlan)
     robot: RobotDefaults = Field(default_factory=RobotDefaults)
     participant_code_prefix: str = Field(default="P", pattern=r"^[A-Z]{1,4}$")
+
+    @field_validator("slug", mode="before")
+    @classmethod
+    def _readable_slug(cls, slug: object) -> object:
+        # Said in words: the pattern alone would be reported as "String should match pattern '^[a-z0-9]...'".
+        if isinstance(slug, str) and not re.match(SLUG_RE, slug):
+            raise ValueError("a slug is 2-63 characters: lower-case letters a-z, digits and '-', starting with "
+                             "a letter or digit")
+        return slug
 
     @field_validator("conditions")
     @classmethod
@@ -135,4 +150,22 @@ class StudyDesign(_Strict):
                 raise ValueError(
                     f"unknown instrument {name!r}; built-in instruments: {', '.join(sorted(known))}"
                 )
+        return self
+
+    @model_validator(mode="after")
+    def _known_between(self) -> StudyDesign:
+        from study_app.questionnaire.library import get_instrument
+
+        between = self.analysis.between
+        if between in (None, "order"):
+            return self
+        choices = [item.key for item in get_instrument("demographics").items_in_order if item.type == "choice"]
+        # Gender is asked at registration too; the other questions only on the demographics questionnaire.
+        asked = "demographics" in self.instruments.end or between == "gender"
+        if between not in choices or not asked:
+            raise ValueError(
+                f"analysis.between must be 'order', null or a choice question of the demographics "
+                f"instrument ({', '.join(choices)}; all but gender need 'demographics' in instruments.end); "
+                f"got {between!r}"
+            )
         return self

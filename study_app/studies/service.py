@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import re
+import secrets
 from importlib import resources
 from typing import Any
 
@@ -16,17 +17,25 @@ from study_app.audit import record_audit
 from study_app.clock import utcnow
 from study_app.devices.models import DevicePairing
 from study_app.events.log import append_event, lock_study_for_append
+from study_app.inputs import preview
+from study_app.questionnaire.library import get_instrument
 from study_app.questionnaire.models import Answer, Response
 from study_app.studies import allocation, membership
 from study_app.studies.exceptions import (
     ParticipantBusy,
     ParticipantNotFound,
+    SeedLocked,
     StudyConflict,
     StudyError,
     StudyNotFound,
 )
 from study_app.studies.models import Block, Condition, Participant, Study, Trial
-from study_app.studies.schemas import StudyDesign, canonical_participant_code, check_new_participant_code
+from study_app.studies.schemas import (
+    MAX_SEED,
+    StudyDesign,
+    canonical_participant_code,
+    check_new_participant_code,
+)
 from study_app.yamlfile import load_yaml_model
 
 PRESETS_PACKAGE = "study_app.studies.presets"
@@ -60,15 +69,24 @@ def design_hash(design: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(design, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
+def draw_seed() -> int:
+    """A fresh seed from the operating system's randomness: no two studies share one by accident."""
+    return secrets.randbelow(MAX_SEED + 1)
+
+
 def create_study(
     db: Session, *, design: StudyDesign, actor: str, experimenter_id: int | None = None
 ) -> Study:
+    """A new study; its seed is the design's when the design states one, else a freshly drawn one."""
     if db.scalar(select(Study.id).where(Study.slug == design.slug)):
         raise StudyConflict(f"A study with the slug {design.slug!r} exists already; choose another slug.")
+    seed_source = "design" if design.seed is not None else "drawn"
+    seed = design.seed if design.seed is not None else draw_seed()
+    design = design.model_copy(update={"seed": seed})  # the stored design names the seed it runs on
     study = Study(
         slug=design.slug,
         title=design.title,
-        seed=design.seed,
+        seed=seed,
         design=design.model_dump(mode="json"),
         created_by_id=experimenter_id,
         conditions=[
@@ -87,11 +105,75 @@ def create_study(
         action="study.create",
         study_id=study.id,
         target=f"study:{study.slug}",
-        details={"design_sha256": design_hash(study.design)},
+        details={"design_sha256": design_hash(study.design), "seed": study.seed, "seed_source": seed_source},
     )
-    append_event(db, study_id=study.id, type="study.created", actor=actor, payload={"slug": study.slug})
+    append_event(db, study_id=study.id, type="study.created", actor=actor,
+                 payload={"slug": study.slug, "seed": study.seed, "seed_source": seed_source})
     db.commit()
     return study
+
+
+def seed_from_form(text: str) -> int:
+    """The seed typed on the study page; StudyError saying what a seed is otherwise."""
+    value = text.strip()
+    if not re.fullmatch(r"[0-9]{1,10}", value) or int(value) > MAX_SEED:  # ASCII digits only
+        raise StudyError(f"A seed is a whole number from 0 to {MAX_SEED}; got {preview(value)}.")
+    return int(value)
+
+
+def set_seed(
+    db: Session, *, study: Study, seed: int | None, actor: str, experimenter_id: int | None = None
+) -> int:
+    """Change the study's seed (None: draw a new one) until the first participant is allocated; after
+    that SeedLocked, since the allocation table and every task order were drawn from it. Audited and
+    logged. Returns the new seed."""
+    lock_study_for_append(db, study_id=study.id)  # against a registration allocating meanwhile
+    db.refresh(study)
+    if study.allocation_table is not None or study.participants:
+        first = min(study.participants, key=lambda p: p.id, default=None)
+        who = f" ({first.code} on {first.created_at:%Y-%m-%d %H:%M} UTC)" if first else ""
+        raise SeedLocked(
+            f"The seed of {study.slug!r} is fixed: the first participant was allocated from it{who}, and the "
+            f"allocation table and task orders follow from it. It stays {study.seed}."
+        )
+    if seed is not None and not 0 <= seed <= MAX_SEED:
+        raise StudyError(f"A seed is a whole number from 0 to {MAX_SEED}; got {seed}.")
+    new = draw_seed() if seed is None else seed
+    old = study.seed
+    if new == old:
+        return new
+    study.seed = new
+    study.design = {**study.design, "seed": new}  # a new dict: the JSON column sees the change
+    record_audit(
+        db,
+        actor=actor,
+        experimenter_id=experimenter_id,
+        action="study.seed",
+        study_id=study.id,
+        target=f"study:{study.slug}",
+        details={"old": old, "new": new, "drawn": seed is None, "design_sha256": design_hash(study.design)},
+    )
+    append_event(db, study_id=study.id, type="study.seed_changed", actor=actor,
+                 payload={"old": old, "new": new, "drawn": seed is None})
+    db.commit()
+    return new
+
+
+def allocation_record(study: Study) -> dict[str, Any]:
+    """The study's seed, the canonical document of its participants' allocation (code -> slot and
+    condition order) with that document's SHA-256, and the hash of the slot table drawn in advance
+    (None before the first allocation). For the study page, the report and the exports."""
+    document = allocation.participant_allocation(
+        seed=study.seed,
+        conditions=[c.code for c in study.conditions],
+        participants=[{"code": p.code, "slot": p.slot, "order": list(p.condition_order)} for p in study.participants],
+    )
+    return {
+        "seed": study.seed,
+        "sha256": allocation.allocation_hash(document),
+        "table_sha256": study.allocation_hash,
+        "document": document,
+    }
 
 
 def list_studies(db: Session) -> list[Study]:
@@ -138,10 +220,10 @@ def _ensure_allocation_table(db: Session, study: Study, needed_slots: int, actor
     block = allocation.block_size(len(conditions))
     n_slots = max(design.planned_participants, needed_slots)
     n_slots = -(-n_slots // block) * block  # whole blocks only: balance holds at every block boundary
-    new_table = [list(row) for row in allocation.build_allocation_table(conditions, n_slots, design.seed)]
+    new_table = [list(row) for row in allocation.build_allocation_table(conditions, n_slots, study.seed)]
     first = table is None
     study.allocation_table = new_table
-    study.allocation_hash = allocation.table_hash(new_table, conditions=conditions, seed=design.seed)
+    study.allocation_hash = allocation.table_hash(new_table, conditions=conditions, seed=study.seed)
     if first:
         study.frozen_at = utcnow()
         study.status = "running"
@@ -158,6 +240,11 @@ def _ensure_allocation_table(db: Session, study: Study, needed_slots: int, actor
         },
     )
     return new_table
+
+
+def next_participant_code(study: Study) -> str:
+    """The code a registration without one gets (the form's placeholder)."""
+    return _next_code(study, _design(study).participant_code_prefix)
 
 
 def _next_code(study: Study, prefix: str) -> str:
@@ -189,12 +276,20 @@ def pairable_participants(db: Session, *, study_ids: set[int] | None = None) -> 
     return list(db.scalars(query))
 
 
+def age_range() -> tuple[int, int]:
+    """The ages registration accepts: those of the demographics questionnaire's age item (18-100), so
+    that the form and the questionnaire never disagree about who may take part."""
+    low, high = get_instrument("demographics").point_range("age")
+    return int(low), int(high)
+
+
 def demographics_from_form(*, age: str = "", gender: str = "") -> dict[str, Any]:
     """The registration form's optional demographics; StudyError for an impossible age."""
     demographics: dict[str, Any] = {}
     if age.strip():
-        if not age.strip().isdigit() or not 16 <= int(age) <= 120:
-            raise StudyError("Age must be a whole number of years between 16 and 120.")
+        low, high = age_range()
+        if not age.strip().isdigit() or not low <= int(age) <= high:
+            raise StudyError(f"Age must be a whole number of years from {low} to {high}; got {age.strip()[:20]!r}.")
         demographics["age"] = int(age)
     if gender.strip():
         demographics["gender"] = gender.strip()[:40]
@@ -239,7 +334,7 @@ def register_participant(
         study_id=study.id, code=code, slot=slot, condition_order=order, demographics=demographics or {}
     )
     for period, condition_code in enumerate(order, start=1):
-        task_order = allocation.task_order(tasks, seed=design.seed, slot=slot, period=period)
+        task_order = allocation.task_order(tasks, seed=study.seed, slot=slot, period=period)
         participant.blocks.append(
             Block(
                 condition=conditions[condition_code],

@@ -1,5 +1,6 @@
 """Block timelines out of the event log: one JSONL (every event, whole) and one CSV (one row per
-event, the command timeline flattened into columns) per block of a participant.
+event, the command timeline flattened into columns) per block of a participant, and one CSV of the
+participant's trials (one row per trial: status, outcome, reason or note, times).
 
     study-app export-events paper --participant P07 --out exports/   (study_app.cli.exports)
 
@@ -30,6 +31,10 @@ CSV_COLUMNS = [
     "prediction_id", "gesture", "confidence", "suggested_command", "decision", "decision_latency_ms",
     "trial_outcome", "note",
 ]
+# outcome: success | partial | failure for a completed trial, skipped for a skipped one, empty while
+# pending or running; note: the reasons and notes given in the console, one per line.
+TRIAL_COLUMNS = ["study", "participant", "period", "condition", "control_mode", "block_status", "position", "task",
+                 "status", "outcome", "flagged", "note", "started_at", "ended_at", "duration_s"]
 
 
 def _flat(event: dict[str, Any], block_start_ns: int | None, trials: dict[int, Any]) -> dict[str, Any]:
@@ -65,8 +70,28 @@ def block_timeline(db: Session, *, block: Block) -> list[dict[str, Any]]:
     return [event_message(e) for e in events]
 
 
+def trial_rows(study: Study, participant: Participant) -> list[dict[str, Any]]:
+    """One row per trial of the participant's blocks, in block and trial order (TRIAL_COLUMNS)."""
+    rows = []
+    for block in participant.blocks:
+        for trial in block.trials:
+            duration = ((trial.ended_at - trial.started_at).total_seconds()
+                        if trial.started_at is not None and trial.ended_at is not None else None)
+            rows.append({
+                "study": study.slug, "participant": participant.code, "period": block.period,
+                "condition": block.condition.code, "control_mode": block.condition.control_mode,
+                "block_status": block.status, "position": trial.position, "task": trial.task,
+                "status": trial.status, "outcome": trial.outcome, "flagged": int(trial.flagged), "note": trial.note,
+                "started_at": trial.started_at.isoformat() + "Z" if trial.started_at else None,
+                "ended_at": trial.ended_at.isoformat() + "Z" if trial.ended_at else None,
+                "duration_s": round(duration, 3) if duration is not None else None,
+            })
+    return rows
+
+
 def export_events(db: Session, *, study: Study, participant: Participant, out_dir: Path) -> list[Path]:
-    """Write `<study>_<participant>_part<period>_<condition>.jsonl` and `.csv` per block; returns the paths."""
+    """Write `<study>_<participant>_part<period>_<condition>.jsonl` and `.csv` per block, and
+    `<study>_<participant>_trials.csv`; returns the paths."""
     out_dir.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     for block in participant.blocks:
@@ -87,4 +112,9 @@ def export_events(db: Session, *, study: Study, participant: Participant, out_di
             for event in timeline:
                 writer.writerow({**context, **_flat(event, started, trials)})
         written += [jsonl, table]
-    return written
+    trials_csv = out_dir / f"{study.slug}_{participant.code}_trials.csv"
+    with trials_csv.open("w", encoding="utf-8", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=TRIAL_COLUMNS)
+        writer.writeheader()
+        writer.writerows(trial_rows(study, participant))
+    return written + [trials_csv]

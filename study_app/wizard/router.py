@@ -68,9 +68,22 @@ def console_page(
     except WizardError as exc:
         raise HTTPException(404, str(exc)) from None
     role = "wizard" if access.can_change and not observe else "observer"
+    devices = {kind: pairing.device_of(db, kind=kind, participant=participant) for kind in pairing.DEVICE_KINDS}
     return render(request, "wizard/console.html", study=study, participant=participant, block=block,
-                  role=role, viser_url=_viser_url(request),
-                  remote_devices=service.paired_remotes(db, participant_id=participant.id))
+                  role=role, viser_url=_viser_url(request), devices=devices,
+                  camera_configured=_camera_configured(request, block_id=block.id, paired=devices["camera"]),
+                  questionnaire=service.after_block(study, participant=participant, block=block))
+
+
+def _camera_configured(request: Request, *, block_id: int, paired: Any) -> bool:
+    """Whether the console shows its camera panel: a camera, a folder of videos or a gesture model is
+    configured, a camera page is paired to the participant, or the block's camera is on already.
+    Without any of these the panel would be an empty black box."""
+    settings = request.app.state.settings
+    live = getattr(request.app.state, "live", None)  # study_app.live's manager (a layer above this one)
+    return bool(settings.camera or settings.camera_video_dir or paired is not None
+                or settings.model_checkpoint("static") or settings.model_checkpoint("dynamic")
+                or (live is not None and block_id in live.sessions))
 
 
 @router.get("/api/blocks/{block_id}/state")

@@ -14,7 +14,6 @@ from sqlalchemy.orm import Session, selectinload
 
 from study_app.audit import record_audit
 from study_app.clock import utcnow
-from study_app.devices.models import DevicePairing
 from study_app.events.log import append_event
 from study_app.events.models import Event
 from study_app.robot.commands import CommandDefaults
@@ -311,11 +310,22 @@ def remote_block_for(db: Session, *, participant_id: int) -> int | None:
     return remote[-1].id if remote else None
 
 
-def paired_remotes(db: Session, *, participant_id: int) -> list[DevicePairing]:
-    """The participant's live, paired remote controllers."""
-    return list(db.scalars(select(DevicePairing).where(
-        DevicePairing.kind == "remote", DevicePairing.participant_id == participant_id,
-        DevicePairing.revoked_at.is_(None), DevicePairing.paired_at.is_not(None))))
+def after_block(study: Study, *, participant: Participant, block: Block) -> dict[str, Any]:
+    """The way on once the block is complete, as the console offers it: the questionnaire the study
+    design gives after each block (pushed to the tablet from the console), the next block's console,
+    and, after the last block, the end-of-study questionnaire. Read from the design's `instruments`
+    plan, as questionnaire.service.instruments_for_moment does (the push itself is that domain's)."""
+    plan = (study.design or {}).get("instruments", {})
+    base = f"/studies/{study.slug}/participants/{participant.code}"
+    later = [b for b in participant.blocks if b.period > block.period]
+    return {
+        "moment": f"block-{block.period}",
+        "instruments": list(plan.get("after_each_block", [])),
+        "end_instruments": list(plan.get("end", [])) if not later else [],
+        "push_url": f"{base}/questionnaires",
+        "next_url": f"{base}/blocks/{later[0].period}" if later else None,
+        "next_period": later[0].period if later else None,
+    }
 
 
 def participant_code(db: Session, *, participant_id: int | None) -> str | None:

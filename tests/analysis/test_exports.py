@@ -73,7 +73,8 @@ def test_custom_value_labels() -> None:
 
 def test_latex_tables_escape_and_use_booktabs(analysis: StudyAnalysis) -> None:
     text = latex_tables(analysis).decode()
-    assert text.count(r"\begin{tabular}") == 5  # descriptives, reliability, rm, mixed, pairwise
+    # The report's tables: reliability, descriptives, rm, mixed, pairwise, family, item statistics.
+    assert text.count(r"\begin{tabular}") == 7
     assert r"\toprule" in text and r"\bottomrule" in text
     assert "gestures $-$ remote" in text
     assert latex_escape("50% of a_b & {c}") == r"50\% of a\_b \& \{c\}"

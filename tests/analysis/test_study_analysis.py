@@ -29,8 +29,9 @@ def test_json_has_exactly_the_contracts_shape_for_two_conditions(paper_tidy: pd.
     assert result["missing_between"] == {"n": 0, "subjects": []}
     assert list(result["scales"]) == ["sociability", "naturalness", "security", "comfort"]
     for entry in result["scales"].values():
-        assert set(entry) == {"n_complete", "left_out", "reliability", "descriptives", "rm_anova", "mixed_anova",
-                              "groups", "pairwise"}
+        assert set(entry) == {"score", "n_complete", "left_out", "reliability", "descriptives", "rm_anova",
+                              "mixed_anova", "groups", "pairwise"}
+        assert entry["score"]["rule"] == "mean" and entry["score"]["range"] == [1, 7]
         assert entry["n_complete"] == 15 and entry["left_out"] == []
         assert sum(entry["groups"].values()) == 15
         assert set(entry["reliability"]) == {"pooled", "gestures", "remote"}

@@ -48,10 +48,12 @@ def test_camera_page_pairs_and_feeds_the_console(browser: Any, server: LiveServe
 
     wizard = browser_login(browser, server, "alice")
     wizard.goto(f"{server.url}/studies/{slug}/participants/{code}/blocks/{period}")
-    wizard.click(".live-pair summary")
-    wizard.fill(".live-pair input[name=pairing_code]", pairing_code)
-    wizard.click(".live-pair button[type=submit]")
-    wizard.wait_for_url("**camera_paired=1")
+    wizard.wait_for_selector('#wz-link[data-state="live"]')
+    assert wizard.locator("#live-panel").is_hidden()  # no camera configured yet
+    wizard.fill('form.wz-pair[data-kind="camera"] input[name=pairing_code]', pairing_code)
+    wizard.click('form.wz-pair[data-kind="camera"] button[type=submit]')
+    wizard.wait_for_selector('#wz-dev-camera[data-paired="1"]')
+    assert wizard.locator("#live-panel").is_visible()  # the paired camera page feeds it now
 
     camera.wait_for_selector("#camera-video")  # the page reloads itself once paired
     camera.wait_for_selector('#camera-status:text("waiting for the console")')

@@ -34,15 +34,15 @@ def test_remote_page_drives_a_remote_block(browser: Any, server: LiveServer, art
     remote = remote_context.new_page()
     remote.set_default_timeout(15000)
     remote.goto(f"{server.url}/remote")
-    pairing_code = remote.locator("#remote-code").inner_text().strip()
+    pairing_code = remote.locator("#remote-code").inner_text().replace(" ", "").strip()  # shown as "123 456"
     assert pairing_code.isdigit() and len(pairing_code) == 6
 
     wizard = browser_login(browser, server, "alice")
     wizard.goto(f"{server.url}/studies/{slug}/participants/{code}/blocks/{period}")
     wizard.wait_for_selector('#wz-link[data-state="live"]')
-    wizard.fill("input[name=pairing_code]", pairing_code)
-    wizard.click("form[action$='/remote'] button[type=submit]")
-    wizard.wait_for_selector("#wz-remote-paired")
+    wizard.fill('form.wz-pair[data-kind="remote"] input[name=pairing_code]', pairing_code)
+    wizard.click('form.wz-pair[data-kind="remote"] button[type=submit]')
+    wizard.wait_for_selector('#wz-dev-remote[data-paired="1"]')  # paired in place: the console stays
     wizard.wait_for_selector('#wz-link[data-state="live"]')
 
     remote.wait_for_selector("#remote-pad")  # the page reloads itself once paired

@@ -12,7 +12,7 @@ from typing import Any
 import pytest
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
-from support import PASSWORD, LiveServer, join_study, make_user
+from support import PASSWORD, LiveServer, end_blocks, join_study, make_user
 
 from study_app.events.models import Event
 from study_app.questionnaire.library import get_instrument
@@ -42,8 +42,8 @@ def lab(live_server: LiveServer, live_db: Session, browser):  # type: ignore[no-
     make_user(live_db, "exp", role="experimenter")
     study = studies.create_study(live_db, design=studies.load_preset("paper"), actor="t")
     join_study(live_db, study, "exp")
-    for _ in range(2):
-        studies.register_participant(live_db, study=study, actor="t")
+    for _ in range(2):  # their blocks have run: the questionnaires may go out (test_pilot_tablet: before)
+        end_blocks(live_db, studies.register_participant(live_db, study=study, actor="t"))
     console_context = browser.new_context(viewport={"width": 1280, "height": 900})
     console = console_context.new_page()
     console.set_default_timeout(10000)
@@ -257,7 +257,7 @@ def test_sliders_numbers_choices_and_text_by_touch(lab: dict[str, Any]) -> None:
     design = type(paper).model_validate({**paper.model_dump(), "slug": "tlx", "instruments": plan})
     study = studies.create_study(db, design=design, actor="t")
     join_study(db, study, "exp")
-    studies.register_participant(db, study=study, actor="t", code="T01")
+    end_blocks(db, studies.register_participant(db, study=study, actor="t", code="T01"))
     pair_and_push(lab, "Questionnaire for block 1", participant="T01", study="tlx")
     sliders = tablet.locator("input[type=range]")
     assert sliders.count() == 6

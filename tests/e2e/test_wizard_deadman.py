@@ -81,7 +81,8 @@ def test_a_frozen_console_link_stops_the_robot(browser: Any, server: LiveServer)
         proxy.freeze()
         _wait(lambda: robot.state().base_command is None)
         page.wait_for_selector('#wz-link[data-state="silent"]')
-        assert page.locator('[data-robot="running_command"]').inner_text() == "unknown (no link)"
+        assert page.locator('[data-robot="running_command"]').inner_text() == "unknown (no answer)"
+        assert "wz-stale" in (page.get_attribute("body", "class") or "")  # greyed out: the page vouches for nothing
         page.context.close()
     lost = _lost(server, block_id)
     assert [(e["reason"], e["stopped"]) for e in lost][:1] == [("heartbeat missed", True)]

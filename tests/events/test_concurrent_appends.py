@@ -51,7 +51,8 @@ def _tablet_with_open_questionnaire(base: str, console: httpx.Client, csrf: str,
     participant = f"/studies/paper/participants/{code}"
     paired = console.post(f"{participant}/tablet", data={"pairing_code": "".join(pairing.groups()), "csrf_token": csrf})
     assert paired.status_code == 303, paired.text
-    pushed = console.post(f"{participant}/questionnaires", data={"moment": "block-1", "csrf_token": csrf})
+    pushed = console.post(f"{participant}/questionnaires", data={"moment": "block-1", "csrf_token": csrf,
+                                                                 "override_reason": "test: no block run"})
     assert pushed.status_code == 303, pushed.text
     state = tablet.get("/api/tablet/state").json()
     assert state["state"] == "questionnaire", state

@@ -7,6 +7,7 @@ from datetime import UTC
 import pytest
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
+from support import end_blocks
 
 from study_app.audit import Audit
 from study_app.clock import utcnow
@@ -29,10 +30,15 @@ from study_app.studies import service as studies
 KIRBY = get_instrument("kirby_hri")
 
 
-def _setup(db: Session):  # type: ignore[no-untyped-def]
+def _setup(db: Session, *, ended: bool = True):  # type: ignore[no-untyped-def]
+    """A paper study, two participants (their blocks run, unless `ended` is False) and a tablet
+    paired to the first."""
     study = studies.create_study(db, design=studies.load_preset("paper"), actor="t")
     first = studies.register_participant(db, study=study, actor="t")
     second = studies.register_participant(db, study=study, actor="t")
+    if ended:
+        end_blocks(db, first)
+        end_blocks(db, second)
     new = pairing.create_pairing(db, kind="tablet", ttl_s=60)
     device = pairing.pair_to_participant(
         db, kind="tablet", study=study, participant=first, code=new.pairing.code or "", actor="alice"
@@ -67,7 +73,7 @@ def test_opening_follows_the_design_and_is_idempotent(db: Session) -> None:
 
 def test_the_tablet_state_says_part_n_and_never_the_condition(db: Session) -> None:
     study, first, _, device = _setup(db)
-    assert service.tablet_state(db, device=device, ttl_s=60) == {"state": "waiting"}
+    assert service.tablet_state(db, device=device, ttl_s=60)["state"] == "waiting"
     service.open_questionnaires(
         db, study=study, participant=first, moment="block-2", language="ca", actor="a"
     )
@@ -169,7 +175,7 @@ def test_submitting_twice_stores_one_response_and_one_event(db: Session) -> None
     submitted = _events(db, "questionnaire.submitted")
     assert len(submitted) == 1 and submitted[0].payload["response_id"] == response.id
     assert verify_chain(db, study_id=study.id) is None
-    assert service.tablet_state(db, device=device, ttl_s=60) == {"state": "waiting"}
+    assert service.tablet_state(db, device=device, ttl_s=60)["state"] == "waiting"
 
 
 def test_the_database_allows_one_response_per_moment_and_instrument(db: Session) -> None:
@@ -196,7 +202,7 @@ def test_a_tablet_reaches_only_its_own_participant(db: Session) -> None:
         )
     with pytest.raises(ResponseNotFound):
         service.submit_response(db, device=device, response_id=others.id, submission_id="c" * 20, answers={})
-    assert service.tablet_state(db, device=device, ttl_s=60) == {"state": "waiting"}
+    assert service.tablet_state(db, device=device, ttl_s=60)["state"] == "waiting"
     # Unpairing revokes the token at once.
     pairing.unpair_participant(db, kind="tablet", study=study, participant=first, actor="alice")
     assert pairing.resolve_token(db, "x") is None
@@ -209,6 +215,7 @@ def test_several_instruments_of_a_moment_come_one_after_another(db: Session) -> 
     design = type(paper).model_validate({**paper.model_dump(), "slug": "two-end", "instruments": plan})
     study = studies.create_study(db, design=design, actor="t")
     person = studies.register_participant(db, study=study, actor="t")
+    end_blocks(db, person)
     new = pairing.create_pairing(db, kind="tablet", ttl_s=60)
     device = pairing.pair_to_participant(db, kind="tablet", study=study, participant=person,
                                          code=new.pairing.code or "", actor="a")

@@ -8,7 +8,7 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import select
 from sqlalchemy.orm import Session
-from support import join_study, socket_protocols
+from support import end_blocks, join_study, socket_protocols
 
 from study_app.audit import Audit
 from study_app.questionnaire.library import get_instrument
@@ -20,10 +20,11 @@ KIRBY_KEYS = get_instrument("kirby_hri").item_keys
 
 
 def _study(db: Session) -> None:
+    """The paper study with P01 and P02, both of whose blocks have run (their questionnaires may go out)."""
     study = studies.create_study(db, design=studies.load_preset("paper"), actor="t")
     join_study(db, study, "alice")  # the `logged_in` account
-    studies.register_participant(db, study=study, actor="t")
-    studies.register_participant(db, study=study, actor="t")
+    for _ in range(2):
+        end_blocks(db, studies.register_participant(db, study=study, actor="t"))
 
 
 def _pair(console: TestClient, csrf: str, tablet: TestClient, participant: str = "P01") -> str:
@@ -56,7 +57,7 @@ def test_pair_push_answer_submit(logged_in: tuple[TestClient, str], app, db: Ses
     tablet = TestClient(app)
     assert tablet.get("/api/tablet/state").status_code == 401
     code = _pair(console, csrf, tablet)
-    assert tablet.get("/api/tablet/state").json() == {"state": "waiting"}
+    assert tablet.get("/api/tablet/state").json()["state"] == "waiting"
     with tablet.websocket_connect("/t/ws") as socket:
         assert socket.receive_json() == {"type": "hello"}
         _push(console, csrf)
@@ -77,7 +78,7 @@ def test_pair_push_answer_submit(logged_in: tuple[TestClient, str], app, db: Ses
     first = tablet.post(f"/api/tablet/responses/{rid}/submit", json=body)
     second = tablet.post(f"/api/tablet/responses/{rid}/submit", json=body)
     assert first.json()["first_time"] is True and second.json()["first_time"] is False
-    assert tablet.get("/api/tablet/state").json() == {"state": "waiting"}
+    assert tablet.get("/api/tablet/state").json()["state"] == "waiting"
     db.expire_all()
     response = db.scalar(select(Response))
     assert response is not None and response.status == "submitted"
@@ -101,7 +102,7 @@ def test_the_tablet_token_reaches_nothing_else(logged_in: tuple[TestClient, str]
     _push(console, csrf, "block-1", "P02")
     others = db.scalar(select(Response))
     assert others is not None
-    assert tablet.get("/api/tablet/state").json() == {"state": "waiting"}
+    assert tablet.get("/api/tablet/state").json()["state"] == "waiting"
     put = tablet.put(f"/api/tablet/responses/{others.id}/answers/sec_safe", json={"value": 1})
     assert put.status_code == 404
     submit = tablet.post(f"/api/tablet/responses/{others.id}/submit", json={"submission_id": "z" * 24})
@@ -139,7 +140,7 @@ def test_pairing_page_from_the_qr_code_and_unpair(
         follow_redirects=False,
     )
     assert done.status_code == 303 and done.headers["location"].endswith("/P02/questionnaires")
-    assert tablet.get("/api/tablet/state").json() == {"state": "waiting"}
+    assert tablet.get("/api/tablet/state").json()["state"] == "waiting"
     console.post("/studies/paper/participants/P02/tablet/unpair", data={"csrf_token": csrf})
     assert tablet.get("/api/tablet/state").status_code == 401
     # Reloading /t gives the tablet a new code and token.

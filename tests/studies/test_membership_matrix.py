@@ -83,15 +83,23 @@ CASES = [
     Case("GET", "/api/blocks/{block_id}/events", "read", (200,)),
     Case("GET", "/api/live/blocks/{block_id}", "read", (200,)),
     Case("POST", "/studies/{slug}/participants", "write", (303,), body=lambda w: {"age": "30"}),
+    # Participants are allocated already: the route's own 409 (the seed is fixed), after the access check.
+    Case("POST", "/studies/{slug}/seed", "write", (409,), body=lambda w: {"seed": "5"}),
     Case("POST", "/studies/{slug}/participants/{code}/tablet", "write", (303,),
          body=lambda w: {"pairing_code": w.codes["tablet"]}),
     Case("POST", "/studies/{slug}/participants/{code}/questionnaires", "write", (303,),
-         body=lambda w: {"moment": "block-1"}),
+         body=lambda w: {"moment": "block-1", "override_reason": "no block run"}),
+    # No tablet of the study is paired to another participant: the route's own 400, after the access check.
+    Case("POST", "/studies/{slug}/participants/{code}/tablet/take-over", "write", (400,),
+         body=lambda w: {"device_id": "999999"}),
     Case("POST", "/studies/{slug}/participants/{code}/tablet/unpair", "write", (303,), body=lambda w: {}),
     Case("POST", "/studies/{slug}/participants/{code}/remote", "write", (303,),
          body=lambda w: {"pairing_code": w.codes["remote"]}),
     Case("POST", "/studies/{slug}/participants/{code}/camera", "write", (303,),
          body=lambda w: {"pairing_code": w.codes["camera"]}),
+    # The console's JSON pairing: no device waits with this code, the route's own 400.
+    Case("POST", "/api/studies/{slug}/participants/{code}/devices", "write", (400,),
+         json={"kind": "remote", "pairing_code": "000000"}),
     Case("POST", "/api/blocks/{block_id}/predictions", "write", (201, 409),  # 409: the block is not running
          json={"gesture": "turn_left", "confidence": 0.9}),
     Case("POST", "/api/live/blocks/{block_id}/camera/stop", "write", (200,), json={}),
@@ -104,6 +112,7 @@ CASES = [
     Case("POST", "/studies/{slug}/participants/P03/exclude", "write", (303,), body=lambda w: {"reason": "asleep"}),
     Case("POST", "/studies/{slug}/participants/{code}/recordings/delete", "write", (303,), body=lambda w: {}),
     Case("POST", "/studies/{slug}/participants/P02/delete", "write", (303,), body=lambda w: {"confirm": "P02"}),
+    Case("POST", "/studies/{slug}/delete", "manage", (303,), body=lambda w: {"confirm": w.slug}),  # the last one
 ]
 # The sockets, checked in test_console_sockets_follow_membership.
 SOCKETS = {

@@ -82,7 +82,8 @@ def test_export_events_writes_block_timelines(settings: Settings, db: Session, c
     assert args.func is cmd_export_events
     assert cmd_export_events(args, settings) == 0
     files = sorted(p.name for p in out.iterdir())
-    assert len(files) == 4 and all(name.startswith(f"{slug}_{code}_part") for name in files)
+    assert len(files) == 5 and all(name.startswith(f"{slug}_{code}_") for name in files)
+    assert sum(name.startswith(f"{slug}_{code}_part") for name in files) == 4
     first_csv = next(out.glob("*_part1_*.csv"))
     rows = list(csv.DictReader(first_csv.open()))
     assert [r["type"] for r in rows][:2] == ["block.started", "trial.started"]
@@ -98,6 +99,11 @@ def test_export_events_writes_block_timelines(settings: Settings, db: Session, c
     assert len(lines) == len(rows)
     assert json.loads(lines[0])["participant"] == code
     assert next(out.glob("*_part2_*.csv")).read_text().count("\n") == 1  # the other block: header only
+    # One row per trial of both blocks: the two completed ones with their outcome and duration.
+    trials = list(csv.DictReader((out / f"{slug}_{code}_trials.csv").open()))
+    assert len(trials) == 12 and [t["period"] for t in trials] == ["1"] * 6 + ["2"] * 6
+    assert [(t["status"], t["outcome"]) for t in trials[:3]] == [("completed", "success")] * 2 + [("pending", "")]
+    assert float(trials[0]["duration_s"]) > 0 and trials[2]["duration_s"] == ""
 
     with pytest.raises(cli.CliError, match="P99"):
         cmd_export_events(cli.build_parser().parse_args(

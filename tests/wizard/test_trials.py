@@ -1,14 +1,25 @@
 """The trial state machine: every allowed transition, every refused one with its message, and
-properties over random action sequences (never two running trials; done trials stay done)."""
+properties over random action sequences (never two running trials; done trials stay done); and the
+outcomes with their reasons through the console socket."""
 
 from __future__ import annotations
 
+import json
+
 import pytest
+from fastapi.testclient import TestClient
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+from support import login, socket_protocols
 
+from study_app.events.models import Event
+from study_app.studies.models import Block
 from study_app.wizard import trials as sm
 from study_app.wizard.exceptions import BlockNotRunning, TrialStateError
+
+from .test_socket import _participant, is_event, is_type, receive
 
 
 def block(*statuses: str) -> list[sm.TrialView]:
@@ -86,3 +97,37 @@ def test_random_sequences_keep_the_invariants(actions: list[tuple[str, int | Non
             assert new.status == old.status  # a finished trial only ever gains a flag
         trials = [new if t.position == new.position else t for t in trials]
         assert sum(t.status == "running" for t in trials) <= 1
+
+
+def test_outcomes_and_reasons_reach_the_trials_and_the_log(client: TestClient, db: Session) -> None:
+    """Through the console socket: failure and partial with a reason, success without one, a skip
+    with a reason; each lands on its trial row and in its event, and a bad outcome is refused."""
+    _, _, blocks = _participant(db)
+    token = login(client, "alice")
+    wanted = [("failure", "robot turned the wrong way"), ("partial", "needed a second try"), ("success", None)]
+    with client.websocket_connect(f"/ws/blocks/{blocks[0]}", subprotocols=socket_protocols(token)) as ws:
+        receive(ws, is_type("hello"))
+        ws.send_text(json.dumps({"type": "block", "action": "start"}))
+        receive(ws, is_type("snapshot"))
+        for position, (outcome, reason) in enumerate(wanted, start=1):
+            ws.send_text(json.dumps({"type": "trial", "action": "start"}))
+            receive(ws, is_event("trial.started", position=position))
+            message = {"type": "trial", "action": "complete", "outcome": outcome, **({"note": reason} if reason else {})}
+            ws.send_text(json.dumps(message))
+            done = receive(ws, is_event("trial.completed", position=position))["event"]["payload"]
+            assert done["outcome"] == outcome and done.get("note") == reason and done["duration_s"] >= 0
+        ws.send_text(json.dumps({"type": "trial", "action": "start"}))
+        receive(ws, is_event("trial.started", position=4))
+        ws.send_text(json.dumps({"type": "trial", "action": "complete", "outcome": "great"}))
+        assert "Unknown outcome 'great'" in receive(ws, is_type("error"))["message"]
+        ws.send_text(json.dumps({"type": "trial", "action": "skip", "note": "participant left the room"}))
+        skipped = receive(ws, is_event("trial.skipped", position=4))["event"]["payload"]
+        assert skipped["outcome"] == "skipped" and skipped["note"] == "participant left the room"
+    db.expire_all()
+    block = db.get(Block, blocks[0])
+    assert block is not None
+    assert [(t.status, t.outcome, t.note) for t in block.trials[:4]] == [
+        ("completed", "failure", "robot turned the wrong way"), ("completed", "partial", "needed a second try"),
+        ("completed", "success", None), ("skipped", "skipped", "participant left the room")]
+    rejected = db.scalars(select(Event).where(Event.block_id == blocks[0], Event.type == "input.rejected")).all()
+    assert len(rejected) == 1 and rejected[0].payload["code"] == "TrialStateError"

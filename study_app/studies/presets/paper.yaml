@@ -7,7 +7,8 @@ description: >
   Each participant commands the robot in two conditions: with natural body gestures (a hidden wizard,
   helped by the gesture model, executes them) and with a remote controller. Condition order is
   counterbalanced (AB/BA in permuted blocks); the six tasks are given in a random order in each block.
-seed: 20230605
+# No seed: every study made from this preset draws its own (shown on the study page, editable until
+# the first participant is allocated). A design file that states `seed: N` keeps N.
 planned_participants: 16
 conditions:
   - code: gestures

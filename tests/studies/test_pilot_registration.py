@@ -1,0 +1,96 @@
+"""Registration and study creation as a new lab meets them (issue 16, items 11 and 12): one age range
+with the questionnaire, a form that keeps its inputs and says what it did, and creation errors in
+plain words that list every problem."""
+
+from __future__ import annotations
+
+import html
+import re
+
+import pytest
+from fastapi.testclient import TestClient
+
+from study_app.questionnaire.library import get_instrument
+from study_app.questionnaire.validation import validate_answer
+from study_app.studies import service
+from study_app.studies.exceptions import StudyError
+from study_app.yamlfile import YamlError
+
+
+def test_registration_takes_the_questionnaires_age_range() -> None:
+    demographics = get_instrument("demographics")
+    age = demographics.item("age")
+    assert service.age_range() == (age.min, age.max) == (18, 100)
+    for value in (18, 100):
+        assert service.demographics_from_form(age=str(value)) == {"age": value}
+        validate_answer(demographics, "age", value)  # the questionnaire accepts it too
+    for value in ("17", "101", "16", "120", "30.5", "-20"):
+        with pytest.raises(StudyError, match="from 18 to 100"):
+            service.demographics_from_form(age=value)
+
+
+def test_the_form_keeps_its_inputs_and_confirms(logged_in: tuple[TestClient, str]) -> None:
+    client, csrf = logged_in
+    client.post("/studies", data={"preset": "paper", "csrf_token": csrf})
+    page = client.get("/studies/paper").text
+    age = re.search(r'<input name="age"[^>]*>', page)
+    assert age and 'type="number"' in age.group(0) and 'min="18"' in age.group(0) and 'max="100"' in age.group(0)
+    assert 'placeholder="P01 (next free)" size="16"' in page  # wide enough to read whole
+
+    refused = client.post("/studies/paper/participants",
+                          data={"code": "p07", "age": "17", "gender": "woman", "csrf_token": csrf})
+    assert refused.status_code == 400 and "from 18 to 100" in html.unescape(refused.text)
+    assert 'name="code" value="p07"' in refused.text and 'value="17"' in refused.text
+    assert re.search(r'name="gender" size="10" maxlength="40" value="woman"', refused.text)
+
+    done = client.post("/studies/paper/participants",
+                       data={"code": "p07", "age": "34", "gender": "woman", "csrf_token": csrf})
+    assert done.status_code == 200 and done.url.path == "/studies/paper"
+    assert re.search(r'id="notice">P07 registered: slot 1, order (gestures|remote) → (remote|gestures)\.<', done.text)
+    assert 'name="code" value=""' in done.text  # a fresh form for the next one
+    nxt = client.post("/studies/paper/participants", data={"csrf_token": csrf})
+    assert "P08 registered: slot 2" in nxt.text and 'placeholder="P09 (next free)"' in nxt.text
+
+
+BAD_YAML = """\
+slug: three-way
+title: Three conditions
+conditions:
+  - {code: gestures, label: Gestures, control_mode: joystick}
+  - {code: remote, label: Remote, control_mode: remote}
+tasks:
+  - {code: turn_left, prompt: Turn left, command: turn_left, colour: red}
+planned_participants: none
+"""
+
+
+def test_a_yaml_design_lists_every_problem_in_plain_words() -> None:
+    with pytest.raises(YamlError) as info:
+        service.parse_design(BAD_YAML, filename="lab.yaml")
+    error = info.value
+    assert [line for line, _ in error.problems] == [4, 7, 8]
+    text = str(error)
+    assert text.startswith("lab.yaml: 3 problems: line 4: conditions.0.control_mode:")
+    assert "'joystick'" in text and "unknown field 'colour'" in text and "planned_participants" in text
+    assert "more)" not in text and "pydantic" not in text and "\n" not in text  # one line for the CLI
+    assert error.line == 4  # the first problem, as before
+
+
+def test_the_console_shows_creation_errors_without_pydantics_text(logged_in: tuple[TestClient, str]) -> None:
+    client, csrf = logged_in
+    upload = client.post("/studies/upload", data={"csrf_token": csrf},
+                         files={"design": ("lab.yaml", BAD_YAML.encode(), "text/yaml")})
+    assert upload.status_code == 400
+    text = html.unescape(upload.text)
+    assert "lab.yaml: 3 problems; no study was created." in text
+    assert re.findall(r"<li>line (\d+): ", text) == ["4", "7", "8"]
+    assert "errors.pydantic.dev" not in text and "For further information" not in text and "more)" not in text
+
+    slug = client.post("/studies", data={"preset": "paper", "slug": "Bad Slug!", "csrf_token": csrf})
+    text = html.unescape(slug.text)
+    assert slug.status_code == 400 and "errors.pydantic.dev" not in text and "validation error" not in text
+    assert "No study was created: slug: a slug is 2-63 characters: lower-case letters a-z" in text
+    both = client.post("/studies", data={"preset": "paper", "slug": "x", "title": "t" * 201, "csrf_token": csrf})
+    text = html.unescape(both.text)
+    assert "No study was created: 2 problems." in text and len(re.findall(r"<li>(slug|title): ", text)) == 2
+    assert "errors.pydantic.dev" not in text
