@@ -60,8 +60,16 @@ function connect() {
       if (msg.type === "hello") {
         heartbeat.attach(socket, msg.heartbeat_ms);
         const snap = msg.snapshot;
+        state.blockStatus = snap.block.status;
         say(`Ready · ${snap.participant.code} · ${snap.block.condition.label} (${snap.block.status})`);
       } else if (msg.type === "snapshot") {
+        // The block just ended: the page asks the server what comes next (the next remote block's
+        // controls, or "give the phone back" with the way to pair it for the next participant).
+        if (msg.snapshot.block.status === "completed" && state.blockStatus && state.blockStatus !== "completed") {
+          location.reload();
+          return;
+        }
+        state.blockStatus = msg.snapshot.block.status;
         say(`Ready · ${msg.snapshot.participant.code} · ${msg.snapshot.block.condition.label} (${msg.snapshot.block.status})`);
       } else if (msg.type === "error") {
         say(msg.message, "error");
@@ -146,7 +154,9 @@ function pollGamepad() {
   requestAnimationFrame(pollGamepad);
 }
 
-if (config.paired) {
+if (config.finished) {
+  // Nothing to drive: the page waits for the experimenter's tap on "pair this phone for the next participant".
+} else if (config.paired) {
   wirePad();
   connect();
   requestAnimationFrame(pollGamepad);

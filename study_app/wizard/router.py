@@ -8,7 +8,7 @@ from __future__ import annotations
 from typing import Any
 
 from fastapi import APIRouter, HTTPException, Request, WebSocket
-from fastapi.responses import JSONResponse, Response
+from fastapi.responses import JSONResponse, RedirectResponse, Response
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
@@ -146,12 +146,27 @@ def remote_page(request: Request, db: DbSession) -> Response:
     """The phone/tablet page: shows a pairing code until the experimenter pairs it, then the controls."""
     settings = request.app.state.settings
     device, new_token = page_device(request, db, kind="remote", cookie=REMOTE_COOKIE)
-    response = render(request, "wizard/remote.html", device=device,
+    # Paired to a participant whose remote blocks are all over: "give it back" and a way to a new code.
+    finished = (device.paired_at is not None and device.participant_id is not None
+                and service.remote_blocks_over(db, participant_id=device.participant_id))
+    response = render(request, "wizard/remote.html", device=device, finished=finished,
                       participant_code=service.participant_code(db, participant_id=device.participant_id))
     if new_token is not None:
         response.set_cookie(REMOTE_COOKIE, new_token, httponly=True, samesite="strict",
                             secure=settings.secure_cookies, max_age=7 * 24 * 3600)
     return response
+
+
+@router.post("/remote")
+def remote_next_participant(request: Request, db: DbSession) -> Response:
+    """The finished page's "pair this phone for the next participant": the pairing ends and the page
+    shows a new code (the same phone serves every participant, as the tablet does). Refused (409)
+    while the participant still has a remote block to run."""
+    device = _remote_device(db, request.cookies.get(REMOTE_COOKIE))
+    paired = device is not None and device.paired_at is not None and device.participant_id is not None
+    if paired and not service.release_remote(db, participant_id=device.participant_id, device_id=device.id):
+        raise HTTPException(409, "This remote's participant still has a remote block to run: it stays paired.")
+    return RedirectResponse("/remote", status_code=303)
 
 
 @router.get("/remote/status")

@@ -14,6 +14,7 @@ from sqlalchemy.orm import Session, selectinload
 
 from study_app.audit import record_audit
 from study_app.clock import utcnow
+from study_app.devices import service as devices
 from study_app.events.log import append_event
 from study_app.events.models import Event
 from study_app.robot.commands import CommandDefaults
@@ -308,6 +309,30 @@ def remote_block_for(db: Session, *, participant_id: int) -> int | None:
             if block.status == wanted:
                 return block.id
     return remote[-1].id if remote else None
+
+
+def remote_blocks_over(db: Session, *, participant_id: int) -> bool:
+    """Whether none of the participant's remote blocks is still to run (running or pending): the
+    phone that drove them is free for the next participant."""
+    participant = db.get(Participant, participant_id)
+    if participant is None:
+        return True
+    return all(b.status not in ("running", "pending") for b in participant.blocks
+               if b.condition.control_mode == "remote")
+
+
+def release_remote(db: Session, *, participant_id: int, device_id: int) -> bool:
+    """End a remote's pairing once its participant's remote blocks are over (audited, `device.revoked`,
+    committed), so that the phone shows a new code for the next participant. False, and nothing
+    changed, while one of them is still to run: a tap on the phone mid-study unpairs nothing."""
+    participant = db.get(Participant, participant_id)
+    if participant is None or not remote_blocks_over(db, participant_id=participant_id):
+        return False
+    device = devices.device_of(db, kind="remote", participant=participant)
+    if device is not None and device.id == device_id:
+        devices.unpair_participant(db, kind="remote", study=participant.study, participant=participant,
+                                   actor=f"remote:{device_id}")
+    return True
 
 
 def after_block(study: Study, *, participant: Participant, block: Block) -> dict[str, Any]:
