@@ -316,6 +316,7 @@ function describe(e) {
     case "prediction.received": return `model: ${p.gesture} (${Number(p.confidence).toFixed(2)}) → ${p.command || "no command"}`;
     case "prediction.decision": return `${p.decision} ${p.suggested_command}${p.command && p.command !== p.suggested_command ? ` → ${p.command}` : ""} after ${Math.round(p.decision_latency_ms)} ms`;
     case "input.rejected": return `rejected: ${p.message}`;
+    case "robot.client_lost": return `${p.role} ${p.reason}${p.stopped ? ": robot stopped" : ": nothing was moving"}`;
     default: return p.task ? `${p.position}. ${p.task}${p.note ? `: ${p.note}` : ""}` : "";
   }
 }
@@ -327,6 +328,7 @@ function addEvent(e) {
   const li = document.createElement("li");
   li.dataset.type = e.type;
   li.dataset.seq = e.seq;
+  if (e.type === "robot.client_lost") li.dataset.stopped = String(Boolean((e.payload || {}).stopped));
   const time = document.createElement("time");
   time.textContent = e.wall_time.slice(11, 23);
   const type = document.createElement("code");
