@@ -45,7 +45,7 @@ serve: install system-deps
 
 test: install-dev system-deps
 	$(BIN)/ruff check .
-	$(BIN)/pytest -n $(JOBS) --dist loadfile
+	$(BIN)/pytest -n $(JOBS) --dist loadfile --durations=25  # the slowest tests, to keep the run under 15 min
 
 # Trains the gesture checkpoints the console picks up (data/models/{static,dynamic}.pt).
 model: install
