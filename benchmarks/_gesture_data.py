@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
+from typing import Any
 
 from gesture_model.datasets import GestureDataset
 
@@ -15,3 +17,24 @@ def imported_dataset(path: Path) -> GestureDataset:
     except ValueError as error:
         print(f"{error}\n(run `make model` or `gesture-model import-iri SRC {path}` first)", file=sys.stderr)
         raise SystemExit(2) from None
+
+
+def save_runs(runs: list[dict[str, Any]], path: Path) -> None:
+    """Leave-one-subject-out results (with every held-out prediction) as JSON, for another benchmark to
+    read instead of training again. They are derived from the dataset: write them outside the repo."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(runs))
+
+
+def load_runs(path: Path) -> list[dict[str, Any]]:
+    """What :func:`save_runs` wrote, or exit with status 2 saying what is wrong."""
+    try:
+        runs = json.loads(path.read_text())
+    except (OSError, ValueError) as error:
+        print(f"cannot read saved runs from {path}: {error}", file=sys.stderr)
+        raise SystemExit(2) from None
+    if not isinstance(runs, list) or not all(isinstance(r, dict) and "predictions" in r for r in runs):
+        print(f"{path} does not hold saved leave-one-subject-out runs (benchmarks/gesture_nested.py --save)",
+              file=sys.stderr)
+        raise SystemExit(2)
+    return runs

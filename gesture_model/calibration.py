@@ -48,3 +48,85 @@ def motion_threshold_of(clips: Sequence[Clip], spec: FeatureSpec) -> float:
     """Motion gate for live dynamic prediction, from the training clips only."""
     energies = [motion_energy(c.pose, c.timestamps, spec) for c in clips]
     return float(MOTION_SHARE * np.quantile(energies, 0.05)) if energies else 0.0
+
+
+# ------------------------------------------------------------------------------ how well it is calibrated
+
+
+def _confidence_and_correct(confidences: np.ndarray, correct: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    confidences = np.asarray(confidences, dtype=np.float64)
+    correct = np.asarray(correct, dtype=bool)
+    if confidences.shape != correct.shape or confidences.ndim != 1 or not len(confidences):
+        raise ValueError(f"need as many confidences as correct flags (1-D, not empty), got {confidences.shape} "
+                         f"and {correct.shape}")
+    return confidences, correct
+
+
+def reliability_bins(confidences: np.ndarray, correct: np.ndarray, bins: int = 10) -> list[dict[str, float]]:
+    """Equal-width confidence bins: their share of predictions, mean confidence and accuracy (empty bins
+    are left out). A calibrated model's accuracy equals its mean confidence in every bin."""
+    confidences, correct = _confidence_and_correct(confidences, correct)
+    edges = np.linspace(0.0, 1.0, bins + 1)
+    # Bin i holds (edge i, edge i+1]; a confidence of exactly 0 goes into the first bin.
+    index = np.clip(np.searchsorted(edges, confidences, side="left") - 1, 0, bins - 1)
+    rows = []
+    for number in range(bins):
+        members = index == number
+        if members.any():
+            rows.append({"low": float(edges[number]), "high": float(edges[number + 1]),
+                         "share": float(members.mean()), "count": int(members.sum()),
+                         "confidence": float(confidences[members].mean()), "accuracy": float(correct[members].mean())})
+    return rows
+
+
+def expected_calibration_error(confidences: np.ndarray, correct: np.ndarray, bins: int = 10) -> float:
+    """ECE: the share-weighted mean gap between accuracy and mean confidence over equal-width bins."""
+    return float(sum(row["share"] * abs(row["accuracy"] - row["confidence"])
+                     for row in reliability_bins(confidences, correct, bins)))
+
+
+def coverage_curve(confidences: np.ndarray, correct: np.ndarray) -> list[dict[str, float]]:
+    """Accepting the predictions at or above each threshold t: the share covered and their accuracy,
+    one point per distinct confidence, from the most confident prediction down to all of them."""
+    confidences, correct = _confidence_and_correct(confidences, correct)
+    order = np.argsort(-confidences, kind="stable")
+    sorted_conf, hits = confidences[order], np.cumsum(correct[order])
+    points = []
+    for k in range(1, len(order) + 1):
+        if k < len(order) and sorted_conf[k] == sorted_conf[k - 1]:
+            continue  # ties: a threshold takes all predictions of that confidence or none
+        points.append({"threshold": float(sorted_conf[k - 1]), "coverage": k / len(order), "accuracy": hits[k - 1] / k})
+    return points
+
+
+def at_coverage(confidences: np.ndarray, correct: np.ndarray, coverage: float) -> dict[str, float]:
+    """The point of :func:`coverage_curve` with the smallest coverage at or above ``coverage``."""
+    if not 0 < coverage <= 1:
+        raise ValueError(f"coverage must be in (0, 1], got {coverage}")
+    points = coverage_curve(confidences, correct)
+    return next(p for p in points if p["coverage"] >= coverage - 1e-12)
+
+
+# ------------------------------------------------------------------------------ never auto-accept a stop
+
+STOP = "stop"
+
+
+def stop_guard(probabilities: np.ndarray, labels: np.ndarray, names: Sequence[str]) -> dict[str, float]:
+    """Per label, the highest calibrated confidence at which a true ``stop`` was predicted as that label
+    in out-of-fold validation predictions (0 where that never happened; no entry for stop itself). A
+    suggestion of that label is auto-accepted only above this confidence: the models' own known
+    stop confusions, from training subjects only. Empty when ``stop`` is not a label."""
+    if STOP not in names:
+        return {}
+    stop = list(names).index(STOP)
+    probabilities = np.asarray(probabilities, dtype=np.float64)
+    predicted = probabilities.argmax(axis=1)
+    confidence = probabilities.max(axis=1)
+    guard = {}
+    for number, name in enumerate(names):
+        if number == stop:
+            continue
+        mistaken = (np.asarray(labels) == stop) & (predicted == number)
+        guard[str(name)] = float(confidence[mistaken].max()) if mistaken.any() else 0.0
+    return guard

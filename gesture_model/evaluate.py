@@ -22,6 +22,7 @@ import torch
 from sklearn.metrics import confusion_matrix, precision_recall_fscore_support
 
 from gesture_model.datasets import Clip, GestureDataset
+from gesture_model.features import resample
 from gesture_model.predict import NO_GESTURE, GesturePredictor, softmax
 from gesture_model.presets import Preset, get_preset
 from gesture_model.samples import build_data, clip_label
@@ -58,22 +59,31 @@ def classification_metrics(y_true: Sequence[str], y_pred: Sequence[str], labels:
 
 
 def predict_clips(trained: TrainedModel, clips: Sequence[Clip]) -> list[dict[str, Any]]:
-    """Per clip: true and predicted label, calibrated confidence and whether it passes the threshold."""
+    """Per clip: true and predicted label, calibrated confidence (and the uncalibrated one, at temperature
+    1), the probability of stop, the stop guard's floor for the predicted label and whether the
+    confidence passes the threshold."""
     preset = trained.preset
     data = build_data(clips, preset, training=False)
     with torch.no_grad():
         logits = clip_logits(trained.model, preset.architecture, data, preset.features).numpy()
     probabilities = softmax(logits, trained.temperature)
+    uncalibrated = softmax(logits)  # temperature 1: what the networks say before calibration
+    stop = preset.labels.index("stop") if "stop" in preset.labels else None
     rows = []
-    for clip, probs in zip(clips, probabilities, strict=True):
+    for clip, probs, raw in zip(clips, probabilities, uncalibrated, strict=True):
         predicted = int(probs.argmax())
         rows.append({
             "clip_id": clip.clip_id,
             "subject": str(clip.meta["subject"]),
             "distance_m": int(clip.meta["distance_m"]),
+            "gesture": clip.gesture,
+            "fps": float(clip.meta["fps"]),
             "true": preset.labels[clip_label(clip, preset.labels)],
             "predicted": preset.labels[predicted],
             "confidence": float(probs[predicted]),
+            "uncalibrated_confidence": float(raw[predicted]),
+            "stop_probability": None if stop is None else float(probs[stop]),
+            "auto_accept_floor": trained.auto_accept_floor.get(preset.labels[predicted], 0.0),
             "accepted": bool(probs[predicted] >= trained.threshold),
         })
     return rows
@@ -115,22 +125,54 @@ def evaluate_model(trained: TrainedModel, dataset: GestureDataset, subjects: Seq
     return metrics
 
 
-def _fold(args: tuple[GestureDataset, str, str | Preset, str, list[str], int]) -> dict[str, Any]:
-    dataset, task, preset, held_out, train_subjects, seed = args
+def clip_at_fps(clip: Clip, fps: float) -> Clip:
+    """The clip as a camera at ``fps`` would have delivered it: the pose linearly interpolated at that
+    rate's frame times, hand landmarks and their detection flags from the nearest original frame (a
+    detection belongs to one frame). Same start, same duration (up to the last whole frame)."""
+    if fps <= 0:
+        raise ValueError(f"fps must be positive, got {fps}")
+    times = clip.timestamps
+    pose = resample(clip.pose, times, fps)
+    grid = times[0] + np.arange(len(pose)) / fps
+    after = np.clip(np.searchsorted(times, grid), 1, len(times) - 1) if len(times) > 1 else np.zeros(len(grid), int)
+    nearest = after if len(times) == 1 else np.where(grid - times[after - 1] <= times[after] - grid, after - 1, after)
+    return Clip(
+        meta={**clip.meta, "fps": float(fps), "n_frames": len(grid)},
+        pose=pose,
+        timestamps=grid,
+        hands=None if clip.hands is None else clip.hands[nearest],
+        hands_detected=None if clip.hands_detected is None else clip.hands_detected[nearest],
+    )
+
+
+def _fold(args: tuple[GestureDataset, str, str | Preset, str, list[str], int, tuple[float, ...], bool]) -> dict[str, Any]:
+    dataset, task, preset, held_out, train_subjects, seed, test_fps, held_poses = args
     torch.set_num_threads(1)
     started = time.perf_counter()
+    # The whole dataset: a dynamic preset with static_as_none takes its no_gesture examples from the
+    # training subjects' static clips.
     trained = train_model(dataset, task, preset, subjects=train_subjects, seed=seed)
-    rows = predict_clips(trained, dataset.select(kind=task, subjects=[held_out]).clips())
+    test_clips = dataset.select(kind=task, subjects=[held_out]).clips()
+    rows = predict_clips(trained, test_clips)
     scored = metrics_from_predictions(rows, trained.preset.labels)
-    return {
+    extra: dict[str, Any] = {}
+    if test_fps:
+        extra["by_fps"] = {str(rate): predict_clips(trained, [clip_at_fps(c, rate) for c in test_clips])
+                           for rate in test_fps}
+    if held_poses and NO_GESTURE in trained.preset.labels:
+        # The held-out subject's static clips (people raising an arm into a pose and holding it).
+        extra["held_poses"] = predict_clips(trained, dataset.select(kind="static", subjects=[held_out]).clips())
+    return extra | {
         "subject": held_out,
         "train_subjects": train_subjects,
         "accuracy": scored["accuracy"],
         "macro_f1": scored["macro_f1"],
         "n": scored["n"],
         "epochs": trained.metrics["epochs"],
+        "n_train_clips": trained.metrics["n_clips"],
         "temperature": trained.temperature,
         "threshold": trained.threshold,
+        "auto_accept_floor": trained.auto_accept_floor,
         "validation_accuracy": trained.metrics["validation_accuracy"],
         "rejection": scored["rejection"],
         "seconds": time.perf_counter() - started,
@@ -147,12 +189,18 @@ def loso(
     workers: int | None = None,
     subjects: Sequence[str] | None = None,
     train_subjects_per_fold: int | None = None,
+    test_fps: Sequence[float] = (),
+    held_poses: bool = False,
 ) -> dict[str, Any]:
     """Leave-one-subject-out: for each subject, train on all the others (nested selection inside) and
     test on it. Returns pooled metrics over all held-out predictions plus ``folds``.
 
     ``train_subjects_per_fold``: train each fold on only this many of the other subjects, drawn at random
-    (seeded by ``seed`` and the held-out subject): the points of a learning curve."""
+    (seeded by ``seed`` and the held-out subject): the points of a learning curve.
+
+    ``test_fps``: each fold also predicts its held-out clips as delivered at these frame rates
+    (:func:`clip_at_fps`; ``folds[i]["by_fps"]``). ``held_poses``: a dynamic model with a no_gesture
+    label also predicts the held-out subject's static clips (``folds[i]["held_poses"]``)."""
     chosen = preset if isinstance(preset, Preset) else get_preset(task, preset)
     data = dataset.select(kind=task)
     all_subjects = data.subjects()
@@ -172,7 +220,7 @@ def loso(
             draw = np.random.default_rng([seed, all_subjects.index(subject)])
             others = sorted(draw.choice(others, train_subjects_per_fold, replace=False).tolist(),
                             key=all_subjects.index)
-        jobs.append((data, task, preset, subject, others, seed))
+        jobs.append((dataset, task, preset, subject, others, seed, tuple(test_fps), held_poses))
     started = time.perf_counter()
     workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
     if workers == 1:

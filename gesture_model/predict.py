@@ -42,7 +42,12 @@ WRISTS = (15, 16)
 
 @dataclass(frozen=True)
 class Prediction:
-    """``label`` is a class name or :data:`NO_GESTURE`; ``confidence`` the top calibrated probability."""
+    """``label`` is a class name or :data:`NO_GESTURE`; ``confidence`` the top calibrated probability.
+
+    ``auto_accept_floor``: the confidence this label's suggestion must exceed to be auto-accepted, the
+    highest at which the training folds' validation subjects' stops were taken for it (0: never; see
+    :func:`gesture_model.calibration.stop_guard`). ``stop_probability``: the calibrated probability of
+    ``stop`` (None for a model without that class)."""
 
     label: str
     confidence: float
@@ -50,6 +55,8 @@ class Prediction:
     accepted: bool = True
     task: str = ""
     timestamp: float | None = None
+    auto_accept_floor: float = 0.0
+    stop_probability: float | None = None
 
 
 def softmax(logits: np.ndarray, temperature: float = 1.0) -> np.ndarray:
@@ -145,6 +152,10 @@ class GesturePredictor:
         self.threshold = float(checkpoint["threshold"])
         self.default_fps = float(checkpoint.get("default_fps") or 20.0)
         self.motion_threshold = float(checkpoint.get("motion_threshold") or 0.0)
+        # Checkpoints from before the stop guard have none: no floor beyond the console's threshold.
+        self.auto_accept_floor: dict[str, float] = {
+            str(k): float(v) for k, v in (checkpoint.get("auto_accept_floor") or {}).items()}
+        self._stop = self.labels.index("stop") if "stop" in self.labels else None
         self.training_subjects: list[str] = list(checkpoint["training_subjects"])
         self.metrics: dict[str, Any] = dict(checkpoint["metrics"])
         self.model = model_from_checkpoint(checkpoint)
@@ -227,13 +238,16 @@ class GesturePredictor:
         confidence = probabilities[best]
         # A model with a no_gesture label (dynamic, static_as_none) may itself say that nothing happens.
         accepted = (not reject or confidence >= self.threshold) and self.labels[best] != NO_GESTURE
+        label = self.labels[best] if accepted else NO_GESTURE
         return Prediction(
-            label=self.labels[best] if accepted else NO_GESTURE,
+            label=label,
             confidence=confidence,
             probabilities=dict(zip(self.labels, probabilities, strict=True)),
             accepted=accepted,
             task=self.task,
             timestamp=timestamp,
+            auto_accept_floor=self.auto_accept_floor.get(label, 0.0),
+            stop_probability=None if self._stop is None else probabilities[self._stop],
         )
 
     def predict(

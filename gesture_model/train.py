@@ -27,7 +27,7 @@ import torch
 from torch import nn
 
 from gesture_model.augmentation import Augmenter
-from gesture_model.calibration import fit_temperature, motion_threshold_of, rejection_threshold
+from gesture_model.calibration import fit_temperature, motion_threshold_of, rejection_threshold, stop_guard
 from gesture_model.checkpoint import build_checkpoint, save_checkpoint
 from gesture_model.datasets import STATIC_GESTURES, Clip, GestureDataset
 from gesture_model.features import FeatureSpec, evenly_spaced, test_views
@@ -234,6 +234,8 @@ class TrainedModel:
     seed: int = 0
     default_fps: float = 20.0
     motion_threshold: float = 0.0
+    # label -> the confidence its suggestions must exceed to be auto-accepted (calibration.stop_guard)
+    auto_accept_floor: dict[str, float] = field(default_factory=dict)
 
     def to_checkpoint(self) -> dict[str, Any]:
         return build_checkpoint(
@@ -253,6 +255,7 @@ class TrainedModel:
                 "seed": self.seed,
                 "default_fps": self.default_fps,
                 "motion_threshold": self.motion_threshold,
+                "auto_accept_floor": self.auto_accept_floor,
             },
         )
 
@@ -339,6 +342,7 @@ def train_model(
     return TrainedModel(
         default_fps=float(np.median(fps)) if fps else 20.0,
         motion_threshold=motion_threshold_of(gesture_clips, chosen.features) if task == "dynamic" else 0.0,
+        auto_accept_floor=stop_guard(val_probabilities, selection.validation_labels, chosen.labels),
         preset=chosen,
         model=model,
         model_config=config_to_dict(config_from_dict(chosen.architecture, trainer.model_config)),

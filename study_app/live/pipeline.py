@@ -116,6 +116,11 @@ class Suggestion:
     frame_seq: int
     frame_arrival_mono_ns: int
     frame_source_time_s: float | None
+    # The stop guard (study_app.wizard.runtime.AutoAccept.applies): the model's floor for this gesture,
+    # and the probability of stop (the suggesting model's, or for a dynamic suggestion the static model's
+    # on the same frame: a person holding up a stop is not auto-answered with another command).
+    auto_accept_floor: float = 0.0
+    stop_probability: float | None = None
 
 
 @dataclass
@@ -259,6 +264,7 @@ class LivePipeline:
 
     def _suggest(self, frame: Frame, update: Any) -> None:
         t = frame.arrival_mono_ns / 1e9
+        static_stop = update.static.stop_probability if update.static is not None else None
         for prediction, debounce in ((update.static, self.static_debounce), (update.dynamic, self.dynamic_debounce)):
             if prediction is None:
                 continue
@@ -276,7 +282,10 @@ class LivePipeline:
                 gesture=gesture, confidence=float(prediction.confidence),
                 probabilities={k: round(v, 4) for k, v in prediction.probabilities.items()},
                 task=prediction.task, model=_model_name(model) or prediction.task, frame_seq=frame.seq,
-                frame_arrival_mono_ns=frame.arrival_mono_ns, frame_source_time_s=frame.source_time_s))
+                frame_arrival_mono_ns=frame.arrival_mono_ns, frame_source_time_s=frame.source_time_s,
+                auto_accept_floor=prediction.auto_accept_floor,
+                stop_probability=(prediction.stop_probability if prediction.stop_probability is not None
+                                  else static_stop)))
 
     def _publish(self, frame: Frame, rgb: np.ndarray, pose: np.ndarray | None, world: np.ndarray | None) -> None:
         now = time.monotonic()

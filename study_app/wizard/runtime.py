@@ -100,9 +100,24 @@ class AutoAccept:
     enabled: bool = False
     threshold: float = 0.9
     veto_ms: int = 1500
+    # A stop must never be auto-accepted as another command, whatever threshold the wizard sets: a
+    # suggestion other than stop is auto-accepted only while its source gives stop a probability under
+    # this, and only above the source's own floor for that gesture (the gesture model's stop guard,
+    # measured on its training subjects; see docs/gesture_model.md, "Confidence a wizard can trust").
+    stop_veto: float = 0.02
 
     def to_json(self) -> dict[str, Any]:
-        return {"enabled": self.enabled, "threshold": self.threshold, "veto_ms": self.veto_ms}
+        return {"enabled": self.enabled, "threshold": self.threshold, "veto_ms": self.veto_ms,
+                "stop_veto": self.stop_veto}
+
+    def applies(self, command: CommandName | None, confidence: float, *, stop_probability: float | None = None,
+                floor: float = 0.0) -> bool:
+        """Whether a suggestion of `command` at `confidence` is auto-accepted (after the veto window)."""
+        if command is None or not self.enabled or confidence < self.threshold:
+            return False
+        if command is CommandName.STOP:
+            return True
+        return confidence > floor and (stop_probability is None or stop_probability < self.stop_veto)
 
 
 def command_catalogue() -> list[dict[str, Any]]:
@@ -473,8 +488,12 @@ class WizardRuntime:
     def _block_of(self, pending: PendingPrediction) -> int:
         return next((b for b, p in self._pending.items() if p is pending), -1)
 
-    async def receive_prediction(self, block_id: int, prediction: PredictionIn, *, actor: str) -> dict[str, Any]:
-        """Log a model's prediction and show it to the wizard as a suggestion (see docs/wizard.md)."""
+    async def receive_prediction(self, block_id: int, prediction: PredictionIn, *, actor: str,
+                                 auto_accept_floor: float = 0.0,
+                                 stop_probability: float | None = None) -> dict[str, Any]:
+        """Log a model's prediction and show it to the wizard as a suggestion (see docs/wizard.md).
+        `auto_accept_floor`, `stop_probability`: the live model's stop guard (AutoAccept.applies); the
+        stop probability defaults to the prediction's own `probabilities["stop"]`."""
         received = monotonic_ns()
         ctx = await self.context(block_id)
         check_block_running(ctx.status)
@@ -487,7 +506,9 @@ class WizardRuntime:
         if previous is not None:
             await self.decide(block_id, previous.id, "superseded", actor="system")
         auto = self._auto.get(block_id, self.default_auto_accept)
-        auto_applies = command is not None and auto.enabled and prediction.confidence >= auto.threshold
+        stops = [p for p in (stop_probability, (prediction.probabilities or {}).get("stop")) if p is not None]
+        auto_applies = auto.applies(command, prediction.confidence, stop_probability=max(stops) if stops else None,
+                                    floor=auto_accept_floor)
         payload = {**prediction.model_dump(exclude_none=True), "id": prediction_id,
                    "command": command.value if command else None,
                    "auto_accept_in_ms": auto.veto_ms if auto_applies else None}
