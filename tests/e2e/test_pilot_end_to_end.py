@@ -329,6 +329,11 @@ def test_the_whole_pilot_through_the_ui(browser: Any, server: LiveServer, artifa
                 phone.locator("#remote-finished").wait_for()
                 assert phone.locator("#remote-pad").count() == 0
                 shot(phone, artifacts, f"{code.lower()}_remote_finished_390x844")
+                # The phone's socket closed with its block over: logged as news, not as an alarm.
+                lost = console.locator('#wz-log li[data-type="robot.client_lost"]').first
+                lost.wait_for()
+                assert lost.get_attribute("data-stopped") == "false", lost.inner_text()
+                assert "nothing was moving" in lost.inner_text()
             shot(console, artifacts, f"{code.lower()}_part{period}_complete_1440x900")
 
             # -- the block's questionnaire, pushed once the block has ended
