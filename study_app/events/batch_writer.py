@@ -110,16 +110,15 @@ class BatchWriter:
         left over when urgent work arrives go back to the head of the queue."""
         together = [job for job in batch if not job.alone]
         done = self._run_together(together) if together else 0
-        later = together[done:]
-        for job in batch:
-            if job.alone and not later:
-                self._alone(job)
-            elif job.alone:
-                later.append(job)  # keeps its place after the units it came after
-        if later:
-            later.sort(key=batch.index)
+        unfinished = together[done:]
+        if unfinished:  # urgent work came first: the rest of the batch waits, in its order
+            later = [job for job in batch if job.alone or job in unfinished]
             with self._wake:
                 self._waiting.extendleft(reversed(later))
+            return
+        for job in batch:
+            if job.alone:
+                self._alone(job)
 
     def _run_together(self, jobs: list[_Job]) -> int:
         """Runs jobs[:n] in one transaction and settles them; returns n (the rest are not touched)."""
