@@ -5,7 +5,8 @@ SQLite and over PostgreSQL. Every tablet is its own HTTP client holding its devi
 a participant of its own whose block-1 questionnaire (the paper's Kirby scale, 10 items) is open.
 Four phases per database, each with fresh participants and tablets:
 
-- saturated: every tablet PUTs its 10 answers and submits, with no think time (figure: answers/s);
+- saturated: every tablet PUTs its 10 answers, round after round (each a new revision) for
+  `--saturated-s` (20 s), and submits, with no think time (figure: answers/s);
 - realistic: every tablet gives one answer every 2 s, starting at random offsets (figure: answer
   latency p50/p99); each of those runs with 0 and with 10 consoles.
 
@@ -218,14 +219,22 @@ async def _answer(client: TabletClient, tablet: Tablet, key: str, rev: int, tall
         tally.errors.append(f"answer: {status} {body[:200]!r}")
 
 
-async def saturated(base: str, tablets: list[Tablet]) -> tuple[Tally, float]:
-    """Every tablet answers all its items and submits as fast as the server replies."""
+async def saturated(base: str, tablets: list[Tablet], seconds: float) -> tuple[Tally, float]:
+    """Every tablet answers all its items as fast as the server replies, again and again (each round
+    a new revision) until `seconds` have passed, then submits: long enough for the consoles' command
+    p99 to rest on a hundred commands or so rather than on the ten of one round."""
     tally = Tally()
+    end = time.perf_counter() + seconds
 
     async def one(tablet: Tablet) -> None:
         async with TabletClient(base, tablet.token) as client:
-            for key in tablet.answers:
-                await _answer(client, tablet, key, 1, tally)
+            rev = 1
+            while True:
+                for key in tablet.answers:
+                    await _answer(client, tablet, key, rev, tally)
+                if time.perf_counter() >= end:
+                    break
+                rev += 1
             try:
                 status, body = await client.request(
                     "POST", f"/api/tablet/responses/{tablet.response_id}/submit",
@@ -421,7 +430,7 @@ async def run_database(name: str, url: str, data_dir: Path, log: Path, args: arg
                     consoles.go()
                 cpu_before, client_before = cpu_seconds(pid), cpu_seconds(os.getpid())
                 if phase == "saturated":
-                    tally, took = await saturated(base, tablets)
+                    tally, took = await saturated(base, tablets, args.saturated_s)
                 else:
                     tally, took = await paced(base, tablets, args.realistic_s)
                 server_cpu_s = cpu_seconds(pid) - cpu_before
@@ -472,14 +481,16 @@ def main() -> int:
     parser.add_argument("--tablets", type=int, default=100)
     parser.add_argument("--consoles", type=int, default=10)
     parser.add_argument("--realistic-s", type=float, default=30.0, help="length of each realistic phase")
-    parser.add_argument("--idle-s", type=float, default=10.0, help="consoles measured alone for this long")
-    parser.add_argument("--quick", action="store_true", help="short realistic and idle phases (8 s, 4 s)")
+    parser.add_argument("--saturated-s", type=float, default=20.0,
+                        help="how long the tablets keep answering with no think time (at least one round)")
+    parser.add_argument("--idle-s", type=float, default=20.0, help="consoles measured alone for this long")
+    parser.add_argument("--quick", action="store_true", help="short phases (saturated 0: one round; realistic 8 s, idle 4 s)")
     parser.add_argument("--profile", help="write a cProfile of the server to FILE.<database>")
     parser.add_argument("--py-spy", help="sample the server with py-spy (on PATH) into FILE.<database>.txt")
     parser.add_argument("--phases", default="saturated,realistic", help="which phases to run")
     args = parser.parse_args()
     if args.quick:
-        args.realistic_s, args.idle_s = 8.0, 4.0
+        args.saturated_s, args.realistic_s, args.idle_s = 0.0, 8.0, 4.0
     rows: list[dict[str, Any]] = []
     databases = ["sqlite", "postgresql"] if args.database == "both" else [args.database]
     for name in databases:
