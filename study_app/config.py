@@ -110,7 +110,7 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(default=1024 * 1024, ge=1024)
     # Tablet API requests handled at once (http_limits.TabletAdmission); more wait their turn, so the
     # consoles' sockets are read between them.
-    tablet_concurrency: int = Field(default=4, ge=1, le=1000)
+    tablet_concurrency: int = Field(default=2, ge=1, le=1000)
     max_upload_bytes: int = Field(default=2 * 1024 * 1024, ge=1024)
     max_websocket_message_bytes: int = Field(default=4 * 1024 * 1024, ge=64 * 1024)
     # The tablet's questionnaire layout: every item on one scrolling page, or one item per screen
