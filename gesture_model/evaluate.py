@@ -12,6 +12,7 @@ import csv
 import multiprocessing
 import os
 import time
+import warnings
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -24,9 +25,20 @@ from sklearn.metrics import confusion_matrix, precision_recall_fscore_support
 from gesture_model.datasets import Clip, GestureDataset
 from gesture_model.features import resample
 from gesture_model.predict import NO_GESTURE, GesturePredictor, softmax
-from gesture_model.presets import Preset, get_preset
+from gesture_model.presets import Preset
 from gesture_model.samples import build_data, clip_label
-from gesture_model.train import TrainedModel, clip_logits, train_model
+from gesture_model.train import (
+    TrainedModel,
+    clip_logits,
+    inner_seed,
+    inner_splits,
+    resolve_preset,
+    select_epochs,
+    shareable_inner_trainings,
+    train_model,
+    training_clips,
+    validation_logits,
+)
 
 
 def classification_metrics(y_true: Sequence[str], y_pred: Sequence[str], labels: Sequence[str]) -> dict[str, Any]:
@@ -145,13 +157,48 @@ def clip_at_fps(clip: Clip, fps: float) -> Clip:
     )
 
 
+# What a fold worker process holds for the whole leave-one-subject-out run: the dataset (sent once, not
+# with every job), its clips by id and one feature cache (the preset is the same in every job).
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(dataset: GestureDataset) -> None:
+    torch.set_num_threads(1)
+    _WORKER.clear()
+    _WORKER.update(dataset=dataset, clips={c.clip_id: c for c in dataset.clips()}, cache={})
+
+
+def _inner_job(args: tuple[str | Preset, str, int, list[str], list[list[str]]]) -> tuple[list[list[np.ndarray]], float]:
+    """One distinct inner-fold training of the nested selections (in a worker): its validation logits
+    for each selection that has this inner fold."""
+    preset, task, seed, train_ids, val_ids = args
+    torch.set_num_threads(1)
+    started = time.perf_counter()
+    clips = _WORKER["clips"]
+    logits = validation_logits([clips[i] for i in train_ids], [[clips[i] for i in ids] for ids in val_ids],
+                               resolve_preset(task, preset), seed, cache=_WORKER["cache"])
+    return logits, time.perf_counter() - started
+
+
+def _fold_job(args: tuple[Any, ...]) -> dict[str, Any]:
+    """:func:`_fold` in a worker, on the worker's dataset and feature cache."""
+    return _run_fold(_WORKER["dataset"], *args, cache=_WORKER["cache"])
+
+
 def _fold(args: tuple[GestureDataset, str, str | Preset, str, list[str], int, tuple[float, ...], bool]) -> dict[str, Any]:
-    dataset, task, preset, held_out, train_subjects, seed, test_fps, held_poses = args
+    return _run_fold(*args)
+
+
+def _run_fold(dataset: GestureDataset, task: str, preset: str | Preset, held_out: str, train_subjects: list[str],
+              seed: int, test_fps: tuple[float, ...], held_poses: bool,
+              inner: tuple[list[list[np.ndarray]], float] | None = None,
+              cache: dict[Any, np.ndarray] | None = None) -> dict[str, Any]:
     torch.set_num_threads(1)
     started = time.perf_counter()
     # The whole dataset: a dynamic preset with static_as_none takes its no_gesture examples from the
     # training subjects' static clips.
-    trained = train_model(dataset, task, preset, subjects=train_subjects, seed=seed)
+    trained = train_model(dataset, task, preset, subjects=train_subjects, seed=seed,
+                          inner=None if inner is None else inner[0], cache=cache)
     test_clips = dataset.select(kind=task, subjects=[held_out]).clips()
     rows = predict_clips(trained, test_clips)
     scored = metrics_from_predictions(rows, trained.preset.labels)
@@ -177,9 +224,40 @@ def _fold(args: tuple[GestureDataset, str, str | Preset, str, list[str], int, tu
         "distance_strength": trained.metrics.get("distance_strength", 0.0),
         "distance_selection": trained.metrics.get("distance_selection", []),
         "rejection": scored["rejection"],
-        "seconds": time.perf_counter() - started,
+        # this fold's own training and prediction, plus its inner-fold trainings (a training shared with
+        # other folds counted in each of them)
+        "seconds": time.perf_counter() - started + (0.0 if inner is None else inner[1]),
         "predictions": rows,
     }
+
+
+def _shared_inner_jobs(dataset: GestureDataset, task: str, preset: str | Preset, chosen: Preset,
+                       jobs: list[tuple[Any, ...]]) -> tuple[list[tuple[Any, ...]], list[list[tuple[int, int]]]] | None:
+    """The distinct inner-fold trainings of all folds' nested selections, and per fold where its inner
+    folds' logits come from (job index, position of its validation clips in that job): folds whose inner
+    fold trains on the same clips with the same seed (with 7 of 8 subjects in training, 7 of the 24 inner
+    folds repeat another fold's) share one training. None when the preset's inner trainings depend on
+    more than their clips (:func:`shareable_inner_trainings`)."""
+    if not shareable_inner_trainings(chosen):
+        return None
+    inner_jobs: list[tuple[Any, ...]] = []
+    index: dict[tuple[int, tuple[str, ...]], int] = {}
+    where = []
+    for _held_out, train_subjects, seed, *_ in jobs:
+        with warnings.catch_warnings():  # the fold's own training warns (in its worker)
+            warnings.simplefilter("ignore")
+            _, clips, _ = training_clips(dataset, task, chosen, train_subjects)
+        refs = []
+        for number, (train_clips, val_clips) in enumerate(inner_splits(clips, chosen, seed)[1]):
+            key = (inner_seed(seed, number), tuple(c.clip_id for c in train_clips))
+            if key not in index:
+                index[key] = len(inner_jobs)
+                inner_jobs.append((preset, task, key[0], list(key[1]), []))
+            val_sets = inner_jobs[index[key]][4]
+            val_sets.append([c.clip_id for c in val_clips])
+            refs.append((index[key], len(val_sets) - 1))
+        where.append(refs)
+    return inner_jobs, where
 
 
 def loso(
@@ -202,8 +280,12 @@ def loso(
 
     ``test_fps``: each fold also predicts its held-out clips as delivered at these frame rates
     (:func:`clip_at_fps`; ``folds[i]["by_fps"]``). ``held_poses``: a dynamic model with a no_gesture
-    label also predicts the held-out subject's static clips (``folds[i]["held_poses"]``)."""
-    chosen = preset if isinstance(preset, Preset) else get_preset(task, preset)
+    label also predicts the held-out subject's static clips (``folds[i]["held_poses"]``).
+
+    The result is that of training every fold on its own (:func:`gesture_model.train.train_model`), but
+    an inner-fold training that several folds' selections have in common runs once, and each worker
+    process computes a clip's features once for all its folds."""
+    chosen = resolve_preset(task, preset)
     data = dataset.select(kind=task)
     all_subjects = data.subjects()
     held_out_subjects = list(subjects) if subjects is not None else all_subjects
@@ -215,22 +297,58 @@ def loso(
     if train_subjects_per_fold is not None and not 3 <= train_subjects_per_fold < len(all_subjects):
         raise ValueError(f"train_subjects_per_fold must be 3 to {len(all_subjects) - 1} (nested selection "
                          f"needs 3 training subjects), not {train_subjects_per_fold}")
-    jobs = []
+    jobs: list[tuple[Any, ...]] = []
     for subject in held_out_subjects:
         others = [s for s in all_subjects if s != subject]
         if train_subjects_per_fold is not None:
             draw = np.random.default_rng([seed, all_subjects.index(subject)])
             others = sorted(draw.choice(others, train_subjects_per_fold, replace=False).tolist(),
                             key=all_subjects.index)
-        jobs.append((dataset, task, preset, subject, others, seed, tuple(test_fps), held_poses))
+        jobs.append((subject, others, seed))
+    fold_jobs = [(task, preset, subject, others, seed, tuple(test_fps), held_poses) for subject, others, seed in jobs]
     started = time.perf_counter()
-    workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
+    shared = _shared_inner_jobs(dataset, task, preset, chosen, jobs)
+    inner_jobs, where = shared if shared is not None else ([], [])
+    workers = max(1, min(workers or os.cpu_count() or 1, max(len(jobs), len(inner_jobs))))
+
+    def longest_first(map_jobs: Any, function: Any, inputs: list[Any], sizes: list[float]) -> list[Any]:
+        # Longest jobs first, so that the workers finish together; results in the order of `inputs`.
+        order = sorted(range(len(inputs)), key=lambda i: -sizes[i])
+        results: list[Any] = [None] * len(inputs)
+        for i, result in zip(order, map_jobs(function, [inputs[i] for i in order]), strict=True):
+            results[i] = result
+        return results
+
+    def run(map_jobs: Any) -> list[dict[str, Any]]:
+        inner_results = longest_first(map_jobs, _inner_job, inner_jobs, [len(job[3]) for job in inner_jobs])
+        inputs, sizes = [], []
+        for job, refs in zip(fold_jobs, where or [[]] * len(fold_jobs), strict=True):
+            if shared is None:
+                inputs.append((*job, None))
+                sizes.append(0.0)
+                continue
+            inner = [inner_results[i][0][position] for i, position in refs]
+            inputs.append((*job, (inner, sum(inner_results[i][1] for i, _ in refs))))
+            # The final training's length: the epochs its selection will choose, times its clips.
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                _, clips, _ = training_clips(dataset, task, chosen, job[3])
+            sizes.append(float(select_epochs(clips, chosen, seed, inner=inner).epochs * len(clips)))
+        return longest_first(map_jobs, _fold_job, inputs, sizes)
+
     if workers == 1:
-        folds = [_fold(job) for job in jobs]
+        saved = dict(_WORKER)
+        try:
+            _init_worker(dataset)
+            folds = run(map)
+        finally:
+            _WORKER.clear()
+            _WORKER.update(saved)
     else:
         # Spawned workers: forking a process whose PyTorch thread pool is running can deadlock.
-        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            folds = list(pool.map(_fold, jobs))
+        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=_init_worker, initargs=(dataset,)) as pool:
+            folds = run(pool.map)
     rows = [row for fold in folds for row in fold.pop("predictions")]
     metrics = metrics_from_predictions(rows, chosen.labels)
     metrics.update({

@@ -47,10 +47,11 @@ from gesture_model.samples import (
     StaticData,
     build_data,
     clip_distance,
-    data_labels,
+    clip_label,
     input_dim,
     pad,
     pad_arrays,
+    pad_arrays_steps_last,
 )
 
 # --------------------------------------------------------------------------------------------- optimisation
@@ -63,6 +64,13 @@ def _optimizer(model: nn.Module, config: TrainConfig) -> torch.optim.Optimizer:
                                 weight_decay=config.weight_decay, foreach=True)
     return torch.optim.AdamW(model.parameters(), lr=config.lr, betas=config.betas, eps=config.eps,
                              weight_decay=config.weight_decay, foreach=True)
+
+
+# Architectures that convolve a (B, T, D) batch as (B, D, T): the trainer hands them the batch as a
+# (B, T, D) view of a (B, D, T) array, which the convolution reads in place; a (B, T, D) array would be
+# copied into that layout in the forward pass and again in the backward pass of every step. The values,
+# and so the trained weights and every result, are the same bit for bit (only the memory layout differs).
+STEPS_LAST = ("temporal_cnn",)
 
 
 def forward(model: nn.Module, architecture: str, x: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
@@ -129,10 +137,16 @@ class _Trainer:
             y = torch.from_numpy(data.labels[batch])
             if self.preset.features.sequence_steps:
                 self._step(torch.from_numpy(np.stack(chosen)), y)
+            elif self.preset.architecture in STEPS_LAST and not self.augmenter.changes_sequences():
+                padded, mask = pad_arrays_steps_last(chosen)
+                self._step(torch.from_numpy(padded).transpose(1, 2), y, torch.from_numpy(mask))
             else:
                 padded, mask = pad_arrays(chosen)
                 distances = data.distances[batch] if data.distances is not None else None
-                self._step(torch.from_numpy(self.augmenter.augment(padded, mask, distances)), y, torch.from_numpy(mask))
+                x = torch.from_numpy(self.augmenter.augment(padded, mask, distances))
+                if self.preset.architecture in STEPS_LAST:
+                    x = x.transpose(1, 2).contiguous().transpose(1, 2)
+                self._step(x, y, torch.from_numpy(mask))
 
     @torch.no_grad()
     def clip_logits(self, data: StaticData | SequenceData) -> torch.Tensor:
@@ -156,7 +170,12 @@ def clip_logits(model: nn.Module, architecture: str, data: StaticData | Sequence
                                                                        for s in sequences])))
     views = [test_views(sequence, spec) for sequence in sequences]
     owner = torch.tensor([number for number, clip_views in enumerate(views) for _ in clip_views])
-    x, mask = pad([view for clip_views in views for view in clip_views])
+    flat = [view for clip_views in views for view in clip_views]
+    if architecture in STEPS_LAST:
+        batch, steps = pad_arrays_steps_last(flat)
+        x, mask = torch.from_numpy(batch).transpose(1, 2), torch.from_numpy(steps)
+    else:
+        x, mask = pad(flat)
     logits = forward(model, architecture, x, mask)
     sums = torch.zeros(len(sequences), logits.shape[1], dtype=logits.dtype).index_add_(0, owner, logits)
     return sums / torch.bincount(owner, minlength=len(sequences)).clamp(min=1)[:, None].to(logits.dtype)
@@ -189,32 +208,80 @@ def subject_folds(subjects: Sequence[str], n_folds: int, seed: int) -> list[list
     return [sorted(str(s) for s in order[i::n_folds]) for i in range(n_folds)]
 
 
-def select_epochs(clips: Sequence[Clip], preset: Preset, seed: int, cache: FeatureCache | None = None,
-                  distance: DistanceAugmentation | None = None) -> Selection:
-    """Pick the epoch count on inner validation subjects; return their out-of-fold logits at that count."""
+def inner_seed(seed: int, number: int) -> int:
+    """The trainer seed of inner fold ``number`` of a selection seeded by ``seed``."""
+    return seed + 1000 * (number + 1)
+
+
+def inner_splits(clips: Sequence[Clip], preset: Preset, seed: int) -> tuple[list[list[str]], list[tuple[list[Clip], list[Clip]]]]:
+    """The inner folds of :func:`select_epochs`: the held-out subject groups, and per group the
+    (training, validation) clips, in the order of ``clips``."""
     subjects = sorted({str(c.meta["subject"]) for c in clips})
     folds = subject_folds(subjects, preset.train.inner_folds, seed)
-    checkpoints = list(range(preset.train.eval_every, preset.train.max_epochs + 1, preset.train.eval_every))
+    splits = [([c for c in clips if str(c.meta["subject"]) not in held_out],
+               [c for c in clips if str(c.meta["subject"]) in held_out]) for held_out in folds]
+    return folds, splits
+
+
+def checkpoint_epochs(config: TrainConfig) -> list[int]:
+    """The epoch counts at which the nested selection scores its validation subjects."""
+    return list(range(config.eval_every, config.max_epochs + 1, config.eval_every))
+
+
+def validation_logits(train_clips: Sequence[Clip], val_sets: Sequence[Sequence[Clip]], preset: Preset, seed: int,
+                      cache: FeatureCache | None = None,
+                      distance: DistanceAugmentation | None = None) -> list[list[np.ndarray]]:
+    """One inner-fold training of :func:`select_epochs`: a model trained on ``train_clips`` (trainer seed
+    ``seed``) for ``max_epochs``; per clip list of ``val_sets``, its clip logits at every checkpoint.
+    Scoring more lists leaves the training as it is (evaluation draws no random numbers), so one training
+    can serve several selections whose inner fold trains on the same clips (see
+    :func:`gesture_model.evaluate.loso`)."""
+    train_data = build_data(train_clips, preset, training=True, cache=cache)
+    val_data = [build_data(clips, preset, training=False, cache=cache) for clips in val_sets]
+    trainer = _Trainer(preset, input_dim(train_data, preset.features), seed, distance)
+    trainer.prepare(train_data)
+    checkpoints = set(checkpoint_epochs(preset.train))
+    logits_at: list[list[np.ndarray]] = [[] for _ in val_sets]
+    for epoch in range(1, preset.train.max_epochs + 1):
+        trainer.epoch(train_data)
+        if epoch in checkpoints:
+            for logits, data in zip(logits_at, val_data, strict=True):
+                logits.append(trainer.clip_logits(data).numpy())
+    return logits_at
+
+
+def clip_labels(clips: Sequence[Clip], preset: Preset) -> np.ndarray:
+    """The label index of each clip (what :func:`data_labels` gives for validation data of ``clips``)."""
+    return np.array([clip_label(c, preset.labels) for c in clips], dtype=np.int64)
+
+
+def select_epochs(clips: Sequence[Clip], preset: Preset, seed: int, cache: FeatureCache | None = None,
+                  distance: DistanceAugmentation | None = None,
+                  inner: Sequence[Sequence[np.ndarray]] | None = None) -> Selection:
+    """Pick the epoch count on inner validation subjects; return their out-of-fold logits at that count.
+
+    ``inner``: the validation logits of each inner fold at every checkpoint, already computed by
+    :func:`validation_logits` for exactly these inner folds (their training clips and seeds, without
+    distance augmentation); default: train them here."""
+    folds, splits = inner_splits(clips, preset, seed)
+    checkpoints = checkpoint_epochs(preset.train)
+    if inner is not None and (len(inner) != len(folds) or any(len(at) != len(checkpoints) for at in inner)):
+        raise ValueError(f"inner logits for {len(inner)} folds do not match the {len(folds)} inner folds "
+                         f"and {len(checkpoints)} checkpoints")
     accuracy = np.zeros((len(folds), len(checkpoints)))
-    fold_logits: list[list[np.ndarray]] = []
+    fold_logits: list[Sequence[np.ndarray]] = []
     fold_labels: list[np.ndarray] = []
     fold_distances: list[np.ndarray] = []
-    for number, held_out in enumerate(folds):
-        train_clips = [c for c in clips if str(c.meta["subject"]) not in held_out]
-        val_clips = [c for c in clips if str(c.meta["subject"]) in held_out]
-        train_data = build_data(train_clips, preset, training=True, cache=cache)
-        val_data = build_data(val_clips, preset, training=False, cache=cache)
-        trainer = _Trainer(preset, input_dim(train_data, preset.features), seed + 1000 * (number + 1), distance)
-        trainer.prepare(train_data)
-        labels = data_labels(val_data)
+    for number, (train_clips, val_clips) in enumerate(splits):
+        if inner is None:
+            logits_at: Sequence[np.ndarray] = validation_logits(train_clips, [val_clips], preset,
+                                                                inner_seed(seed, number), cache, distance)[0]
+        else:
+            logits_at = inner[number]
+        labels = clip_labels(val_clips, preset)
         fold_distances.append(np.array([clip_distance(c) for c in val_clips], dtype=np.int64))
-        logits_at: list[np.ndarray] = []
-        for epoch in range(1, preset.train.max_epochs + 1):
-            trainer.epoch(train_data)
-            if epoch in checkpoints:
-                logits = trainer.clip_logits(val_data).numpy()
-                logits_at.append(logits)
-                accuracy[number, checkpoints.index(epoch)] = float((logits.argmax(1) == labels).mean())
+        for index, logits in enumerate(logits_at):
+            accuracy[number, index] = float((logits.argmax(1) == labels).mean())
         fold_logits.append(logits_at)
         fold_labels.append(labels)
     weights = np.array([len(labels) for labels in fold_labels], dtype=float)
@@ -319,6 +386,55 @@ def none_clips(dataset: GestureDataset, subjects: Sequence[str], per_subject: in
     return chosen
 
 
+def training_clips(dataset: GestureDataset, task: str, preset: Preset,
+                   subjects: Sequence[str] | None) -> tuple[GestureDataset, list[Clip], list[Clip]]:
+    """What :func:`train_model` trains on: the ``task`` clips of ``subjects`` (default: all), all its clips
+    (with the ``no_gesture`` examples of ``static_as_none``) and its gesture clips; raises ValueError for
+    data the preset cannot learn from."""
+    data = dataset.select(kind=task, subjects=subjects)
+    if len(data) == 0:
+        raise ValueError(f"no {task} clips for subjects {subjects}")
+    if preset.features.hands and not data.has_hands:
+        raise ValueError(
+            f"preset {preset.name!r} uses hand landmarks but the dataset has none: re-import it with "
+            "MediaPipe installed (`pip install .[pose]`, then `gesture-model import-iri SRC OUT`)"
+        )
+    clips = data.clips()
+    if NO_GESTURE not in preset.labels and any(c.gesture == NO_GESTURE for c in clips):
+        # Annotated windows of nobody gesturing (a study's `export-gestures --from annotations`): only a
+        # preset with that class (dynamic `best`) learns from them.
+        warnings.warn(f"{sum(c.gesture == NO_GESTURE for c in clips)} {NO_GESTURE} clips left out: the "
+                      f"{preset.name!r} {task} preset has no such class", stacklevel=3)
+        clips = [c for c in clips if c.gesture != NO_GESTURE]
+        if not clips:
+            raise ValueError(f"no {task} gesture clips for subjects {subjects} (only {NO_GESTURE})")
+    unknown = sorted({c.gesture for c in clips} - set(preset.labels))
+    if unknown:
+        raise ValueError(f"gestures {unknown} are not labels of the {task} task {list(preset.labels)}")
+    gesture_clips = clips
+    if preset.train.static_as_none:
+        negatives = none_clips(dataset, data.subjects(), preset.train.static_as_none)
+        if not negatives:
+            warnings.warn(f"the dataset has no static clips of {data.subjects()}: the {preset.name!r} dynamic "
+                          "model learns no no_gesture examples (live windows of people holding still may get "
+                          "gesture answers)", stacklevel=3)
+        clips = gesture_clips + negatives
+    return data, clips, gesture_clips
+
+
+def resolve_preset(task: str, preset: str | Preset) -> Preset:
+    chosen = preset if isinstance(preset, Preset) else get_preset(task, preset)
+    if chosen.task != task:
+        raise ValueError(f"preset {chosen.name!r} is for task {chosen.task!r}, not {task!r}")
+    return chosen
+
+
+def shareable_inner_trainings(preset: Preset) -> bool:
+    """Whether the inner-fold trainings of ``preset`` depend on their training clips and seed only: not
+    with a distance augmentation (it is measured on all the training subjects of the selection)."""
+    return all(strength <= 0 for strength in (preset.train.distance_choices or (preset.train.distance_strength,)))
+
+
 def train_model(
     dataset: GestureDataset,
     task: str,
@@ -326,42 +442,22 @@ def train_model(
     *,
     subjects: Sequence[str] | None = None,
     seed: int = 0,
+    inner: Sequence[Sequence[np.ndarray]] | None = None,
+    cache: FeatureCache | None = None,
 ) -> TrainedModel:
-    """Train ``preset`` for ``task`` on ``subjects`` (default: all) with nested epoch selection."""
-    chosen = preset if isinstance(preset, Preset) else get_preset(task, preset)
-    if chosen.task != task:
-        raise ValueError(f"preset {chosen.name!r} is for task {chosen.task!r}, not {task!r}")
+    """Train ``preset`` for ``task`` on ``subjects`` (default: all) with nested epoch selection.
+
+    For :func:`gesture_model.evaluate.loso`, which trains every distinct inner fold once: ``inner``, the
+    inner folds' validation logits at every checkpoint (:func:`validation_logits` of :func:`inner_splits`;
+    only for a preset whose :func:`shareable_inner_trainings`), and ``cache``, a feature cache shared by
+    trainings on the same dataset with the same preset. Neither changes the result."""
+    chosen = resolve_preset(task, preset)
+    if inner is not None and not shareable_inner_trainings(chosen):
+        raise ValueError("precomputed inner logits are only for presets without distance augmentation")
     started = time.perf_counter()
     torch.set_num_threads(1)  # tiny networks: threads cost more than they give; folds run in processes
-    data = dataset.select(kind=task, subjects=subjects)
-    if len(data) == 0:
-        raise ValueError(f"no {task} clips for subjects {subjects}")
-    if chosen.features.hands and not data.has_hands:
-        raise ValueError(
-            f"preset {chosen.name!r} uses hand landmarks but the dataset has none: re-import it with "
-            "MediaPipe installed (`pip install .[pose]`, then `gesture-model import-iri SRC OUT`)"
-        )
-    clips = data.clips()
-    if NO_GESTURE not in chosen.labels and any(c.gesture == NO_GESTURE for c in clips):
-        # Annotated windows of nobody gesturing (a study's `export-gestures --from annotations`): only a
-        # preset with that class (dynamic `best`) learns from them.
-        warnings.warn(f"{sum(c.gesture == NO_GESTURE for c in clips)} {NO_GESTURE} clips left out: the "
-                      f"{chosen.name!r} {task} preset has no such class", stacklevel=2)
-        clips = [c for c in clips if c.gesture != NO_GESTURE]
-        if not clips:
-            raise ValueError(f"no {task} gesture clips for subjects {subjects} (only {NO_GESTURE})")
-    unknown = sorted({c.gesture for c in clips} - set(chosen.labels))
-    if unknown:
-        raise ValueError(f"gestures {unknown} are not labels of the {task} task {list(chosen.labels)}")
-    gesture_clips = clips
-    if chosen.train.static_as_none:
-        negatives = none_clips(dataset, data.subjects(), chosen.train.static_as_none)
-        if not negatives:
-            warnings.warn(f"the dataset has no static clips of {data.subjects()}: the {chosen.name!r} dynamic "
-                          "model learns no no_gesture examples (live windows of people holding still may get "
-                          "gesture answers)", stacklevel=2)
-        clips = gesture_clips + negatives
-    cache: FeatureCache = {}
+    data, clips, gesture_clips = training_clips(dataset, task, chosen, subjects)
+    cache = {} if cache is None else cache
     # Distance augmentation: its strength is fixed by the preset, or chosen among `distance_choices` on
     # the inner folds (mean smoothed validation accuracy; a tie keeps the earlier choice), like epochs.
     strengths = chosen.train.distance_choices or (chosen.train.distance_strength,)
@@ -371,7 +467,7 @@ def train_model(
         distance, stats = distance_augmentation(dataset, task, data.subjects(), chosen.train, chosen.features,
                                                 strength)
         distance_stats = stats or distance_stats
-        candidates.append((strength, distance, select_epochs(clips, chosen, seed, cache, distance)))
+        candidates.append((strength, distance, select_epochs(clips, chosen, seed, cache, distance, inner)))
     best = max(range(len(candidates)), key=lambda i: (candidates[i][2].score, -i))
     strength, distance, selection = candidates[best]
     if chosen.train.distance_choices:
