@@ -12,6 +12,10 @@ fitted on out-of-fold predictions of the training subjects only (inner folds of 
   with the threshold alone and with the guard, and what the guard costs in correct auto-accepts;
   for the dynamic model, the held-out subjects' static stop clips (a person holding up a stop) with
   the static model's stop probability of the same clip, as the live pipeline passes it;
+* auto-accept as the console does it: per threshold, the share of held-out clips auto-accepted and
+  how many of those were right, with the threshold alone and with the fold's floors (the stop guard
+  and the trusted confidence: auto-accept only above the confidence at which the fold's validation
+  suggestions were 97% right, never for a model that got there at no confidence);
 * ``--png PATH``: the reliability diagrams and the coverage curves (not committed: derived data).
 
 ``--from RUNS.json`` reads the runs ``benchmarks/gesture_nested.py --save`` wrote instead of training
@@ -124,6 +128,35 @@ def stop_guard_summary(rows: list[dict[str, Any]], static_stop: dict[tuple[int, 
     }
 
 
+def auto_accept_summary(rows: list[dict[str, Any]], static_stop: dict[tuple[int, str], float] | None = None,
+                        ) -> dict[str, Any]:
+    """What auto-accept would do on the held-out clips, per console threshold: with the threshold alone,
+    and as the console does it (the fold's floors: stop guard and trusted confidence, and the stop
+    veto): the share of clips auto-accepted and how many of those were right."""
+    table = {}
+    for threshold in THRESHOLDS:
+        auto = AutoAccept(True, threshold)
+        figures = {}
+        for how in ("threshold_only", "console"):
+            taken = right = 0
+            for row in rows:
+                command = command_of(row["predicted"])
+                stop_p = row["stop_probability"]
+                if stop_p is None and static_stop is not None:
+                    stop_p = static_stop.get((row["seed"], row["clip_id"]))
+                if how == "threshold_only":
+                    applies = auto.applies(command, row["confidence"])
+                else:
+                    applies = auto.applies(command, row["confidence"], stop_probability=stop_p,
+                                           floor=row["auto_accept_floor"])
+                taken += applies
+                right += applies and row["true"] == row["predicted"]
+            figures[how] = {"coverage": round(taken / len(rows), 4), "auto_accepted": taken,
+                            "accuracy": round(right / taken, 4) if taken else None}
+        table[str(threshold)] = figures
+    return table
+
+
 def plot(summaries: dict[str, dict[str, Any]], path: Path) -> None:
     import matplotlib
 
@@ -195,6 +228,9 @@ def main() -> int:
                                 "accuracy_at_80%": s["at_coverage"]["80%"]["accuracy"]}
                                for run, s in zip(task_runs, per_seed, strict=True)]
         summary["temperatures"] = [round(f["temperature"], 3) for run in task_runs for f in run["folds"]]
+        summary["trusted_confidences"] = [round(f.get("trusted_confidence", 0.0), 4) for run in task_runs
+                                          for f in run["folds"]]
+        summary["auto_accept"] = auto_accept_summary(rows, static_stop if task == "dynamic" else None)
         if task == "static":
             summary["stop_guard"] = stop_guard_summary(rows)
             summary["floors"] = [f["auto_accept_floor"] for run in task_runs for f in run["folds"]]

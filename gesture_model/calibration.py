@@ -130,3 +130,41 @@ def stop_guard(probabilities: np.ndarray, labels: np.ndarray, names: Sequence[st
         mistaken = (np.asarray(labels) == stop) & (predicted == number)
         guard[str(name)] = float(confidence[mistaken].max()) if mistaken.any() else 0.0
     return guard
+
+
+# ------------------------------------------------------------- auto-accept only what has earned it
+
+# The product goal for auto-accepted suggestions: at least this share right (docs/gesture_model.md,
+# "Confidence a wizard can trust"), shown on at least this share of the validation clips.
+TRUSTED_ACCURACY = 0.97
+TRUSTED_MIN_SHARE = 0.10
+
+
+def trusted_confidence(probabilities: np.ndarray, labels: np.ndarray, names: Sequence[str],
+                       accuracy: float = TRUSTED_ACCURACY, min_share: float = TRUSTED_MIN_SHARE) -> float:
+    """The confidence a suggestion must exceed to be auto-accepted: the lowest one above which the
+    out-of-fold validation suggestions were at least ``accuracy`` right, on at least ``min_share`` of the
+    validation clips. 1.0 (never) when no confidence gets there: a model whose confident suggestions
+    were wrong too often on its training subjects leaves every decision to the wizard. An answer of
+    the model's own no_gesture class is never a suggestion (never covered); a validation clip of
+    no_gesture answered with a gesture is a wrong suggestion."""
+    probabilities = np.asarray(probabilities, dtype=np.float64)
+    predicted = probabilities.argmax(axis=1)
+    confidence = probabilities.max(axis=1)
+    if "no_gesture" in names:
+        confidence = np.where(predicted == list(names).index("no_gesture"), 0.0, confidence)
+    correct = predicted == np.asarray(labels)
+    order = np.argsort(-confidence, kind="stable")
+    sorted_conf, hits = confidence[order], np.cumsum(correct[order])
+    best = 0  # the most suggestions, taken from the most confident down, that are right often enough
+    for k in range(1, len(order) + 1):
+        if sorted_conf[k - 1] <= 0.0:
+            break
+        if k < len(order) and sorted_conf[k] == sorted_conf[k - 1]:
+            continue  # ties: a threshold takes all predictions of that confidence or none
+        if hits[k - 1] >= accuracy * k:
+            best = k
+    if best < max(1, min_share * len(order)):
+        return 1.0
+    # "must exceed": the next confidence down, the first one left out (0: every suggestion qualifies)
+    return float(sorted_conf[best]) if best < len(order) else 0.0

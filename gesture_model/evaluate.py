@@ -220,6 +220,7 @@ def _run_fold(dataset: GestureDataset, task: str, preset: str | Preset, held_out
         "temperature": trained.temperature,
         "threshold": trained.threshold,
         "auto_accept_floor": trained.auto_accept_floor,
+        "trusted_confidence": trained.metrics.get("trusted_confidence", 0.0),
         "validation_accuracy": trained.metrics["validation_accuracy"],
         "distance_strength": trained.metrics.get("distance_strength", 0.0),
         "distance_selection": trained.metrics.get("distance_selection", []),

@@ -28,7 +28,13 @@ import torch
 from torch import nn
 
 from gesture_model.augmentation import Augmenter, DistanceAugmentation, measure_distance
-from gesture_model.calibration import fit_temperature, motion_threshold_of, rejection_threshold, stop_guard
+from gesture_model.calibration import (
+    fit_temperature,
+    motion_threshold_of,
+    rejection_threshold,
+    stop_guard,
+    trusted_confidence,
+)
 from gesture_model.checkpoint import build_checkpoint, save_checkpoint
 from gesture_model.datasets import STATIC_GESTURES, Clip, GestureDataset
 from gesture_model.features import FeatureSpec, evenly_spaced, test_views
@@ -320,6 +326,15 @@ def distance_augmentation(dataset: GestureDataset, task: str, subjects: Sequence
     return augmentation, stats.to_dict()
 
 
+def auto_accept_floors(probabilities: np.ndarray, labels: np.ndarray, names: Sequence[str],
+                       trusted: float) -> dict[str, float]:
+    """Per suggested label (not stop: a stop is always safe to act on; not no_gesture: never suggested),
+    the confidence its suggestion must exceed to be auto-accepted: the higher of the stop guard and
+    the trusted confidence, both from out-of-fold validation predictions of the training subjects."""
+    guard = stop_guard(probabilities, labels, names)
+    return {str(name): max(guard.get(str(name), 0.0), trusted) for name in names if name not in ("stop", NO_GESTURE)}
+
+
 def _by_distance_accuracy(selection: Selection) -> dict[str, float]:
     if selection.validation_distances is None:
         return {}
@@ -345,7 +360,8 @@ class TrainedModel:
     seed: int = 0
     default_fps: float = 20.0
     motion_threshold: float = 0.0
-    # label -> the confidence its suggestions must exceed to be auto-accepted (calibration.stop_guard)
+    # label -> the confidence its suggestions must exceed to be auto-accepted: the higher of the stop
+    # guard (calibration.stop_guard) and the trusted confidence (calibration.trusted_confidence)
     auto_accept_floor: dict[str, float] = field(default_factory=dict)
 
     def to_checkpoint(self) -> dict[str, Any]:
@@ -489,6 +505,7 @@ def train_model(
         members.append(trainer.model.eval())
     model = Ensemble(members).eval()
     val_predictions = val_probabilities.argmax(1)
+    trusted = trusted_confidence(val_probabilities, selection.validation_labels, chosen.labels)
     metrics = {
         "epochs": selection.epochs,
         "inner_folds": selection.folds,
@@ -496,6 +513,7 @@ def train_model(
         "validation_curve": selection.curve,
         "validation_nll": float(-np.log(val_probabilities[np.arange(len(val_predictions)),
                                                          selection.validation_labels] + 1e-12).mean()),
+        "trusted_confidence": trusted,
         "distance_strength": strength,
         "distance_selection": [{"strength": c[0], "epochs": c[2].epochs, "val_accuracy_smoothed": round(c[2].score, 4),
                                 "val_accuracy_by_distance": _by_distance_accuracy(c[2])} for c in candidates],
@@ -507,7 +525,7 @@ def train_model(
     return TrainedModel(
         default_fps=float(np.median(fps)) if fps else 20.0,
         motion_threshold=motion_threshold_of(gesture_clips, chosen.features) if task == "dynamic" else 0.0,
-        auto_accept_floor=stop_guard(val_probabilities, selection.validation_labels, chosen.labels),
+        auto_accept_floor=auto_accept_floors(val_probabilities, selection.validation_labels, chosen.labels, trusted),
         preset=chosen,
         model=model,
         model_config=config_to_dict(config_from_dict(chosen.architecture, trainer.model_config)),

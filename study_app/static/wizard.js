@@ -235,6 +235,8 @@ function showPrediction(p) {
   $("wz-sugg-meter").value = p.confidence;
   $("wz-suggestion").dataset.predictionId = p.id;
   $("wz-sugg-auto").hidden = !p.auto_accept;
+  $("wz-sugg-withheld").hidden = !p.auto_withheld;
+  $("wz-sugg-withheld-why").textContent = p.auto_withheld || "";
   if (p.auto_accept) {
     const until = Date.now() + p.veto_ms;
     const tick = () => { $("wz-sugg-countdown").textContent = Math.max(0, (until - Date.now()) / 1000).toFixed(1); };

@@ -93,6 +93,8 @@ class PendingPrediction:
     command: CommandName
     received_mono_ns: int
     auto_task: asyncio.Task[None] | None = None
+    # Why auto-accept (switched on) left this suggestion to the wizard; shown in the console.
+    auto_withheld: str | None = None
 
 
 @dataclass(frozen=True)
@@ -113,11 +115,28 @@ class AutoAccept:
     def applies(self, command: CommandName | None, confidence: float, *, stop_probability: float | None = None,
                 floor: float = 0.0) -> bool:
         """Whether a suggestion of `command` at `confidence` is auto-accepted (after the veto window)."""
-        if command is None or not self.enabled or confidence < self.threshold:
-            return False
+        return self.enabled and self.withheld(command, confidence, stop_probability=stop_probability,
+                                              floor=floor) is None
+
+    def withheld(self, command: CommandName | None, confidence: float, *, stop_probability: float | None = None,
+                 floor: float = 0.0) -> str | None:
+        """Why a suggestion is left to the wizard although auto-accept may be on, in the console's words;
+        None when it qualifies. `floor`: the model's own, from its training subjects (gesture_model:
+        the stop guard, and 1.0 for a model whose suggestions never reached 97% right at any confidence)."""
+        if command is None:
+            return "no command"
+        if confidence < self.threshold:
+            return f"confidence under the threshold {self.threshold:.2f}"
         if command is CommandName.STOP:
-            return True
-        return confidence > floor and (stop_probability is None or stop_probability < self.stop_veto)
+            return None
+        if confidence <= floor:
+            if floor >= 1.0:
+                return ("this model is never auto-accepted: on its validation people its suggestions "
+                        "were not 97% right at any confidence")
+            return f"this model auto-accepts this gesture only above {floor:.2f}"
+        if stop_probability is not None and stop_probability >= self.stop_veto:
+            return f"it may be a stop (stop probability {stop_probability:.2f})"
+        return None
 
 
 def command_catalogue() -> list[dict[str, Any]]:
@@ -483,7 +502,8 @@ class WizardRuntime:
         auto = self._auto.get(self._block_of(pending), self.default_auto_accept)
         return {"id": pending.id, "gesture": pending.gesture, "confidence": pending.confidence,
                 "command": pending.command.value, "auto_accept": pending.auto_task is not None,
-                "veto_ms": auto.veto_ms if pending.auto_task is not None else None}
+                "veto_ms": auto.veto_ms if pending.auto_task is not None else None,
+                "auto_withheld": pending.auto_withheld}
 
     def _block_of(self, pending: PendingPrediction) -> int:
         return next((b for b, p in self._pending.items() if p is pending), -1)
@@ -507,15 +527,17 @@ class WizardRuntime:
             await self.decide(block_id, previous.id, "superseded", actor="system")
         auto = self._auto.get(block_id, self.default_auto_accept)
         stops = [p for p in (stop_probability, (prediction.probabilities or {}).get("stop")) if p is not None]
-        auto_applies = auto.applies(command, prediction.confidence, stop_probability=max(stops) if stops else None,
-                                    floor=auto_accept_floor)
+        withheld = auto.withheld(command, prediction.confidence, stop_probability=max(stops) if stops else None,
+                                 floor=auto_accept_floor)
+        auto_applies = auto.enabled and withheld is None
         payload = {**prediction.model_dump(exclude_none=True), "id": prediction_id,
                    "command": command.value if command else None,
                    "auto_accept_in_ms": auto.veto_ms if auto_applies else None}
         message = await self.bus.publish(**self._event_fields(ctx, "prediction.received", actor[:64], payload,
                                                               mono=received))
         if command is not None:
-            pending = PendingPrediction(prediction_id, prediction.gesture, prediction.confidence, command, received)
+            pending = PendingPrediction(prediction_id, prediction.gesture, prediction.confidence, command, received,
+                                        auto_withheld=withheld if auto.enabled else None)
             self._pending[block_id] = pending
             if auto_applies:
                 pending.auto_task = self._spawn(self._auto_accept(block_id, pending, auto.veto_ms))

@@ -59,8 +59,16 @@ def test_prediction_accepted_and_overridden_then_socket_close_stops(browser: Any
     wizard.wait_for_selector("#wz-suggestion[hidden]", state="attached")
     wizard.wait_for_selector('#wz-log li[data-type="command.result"]', timeout=20000)
 
+    # Auto-accept on at 0.9: the 0.64 suggestion waits for the wizard, and the console says why.
+    wizard.click(".wz-auto summary")
+    wizard.check("#wz-auto-enabled")
+    wizard.click("#wz-auto-form button[type=submit]")
+    wizard.wait_for_selector('#wz-log li[data-type="auto_accept.configured"]', state="attached")
     post_prediction(wizard, server, block_id, RECORDED[1])
     wizard.wait_for_selector('#wz-suggestion[data-prediction-id="rec-2"]:not([hidden])')
+    assert wizard.locator("#wz-sugg-withheld-why").inner_text() == "confidence under the threshold 0.90"
+    assert wizard.locator("#wz-sugg-withheld").is_visible() and not wizard.locator("#wz-sugg-auto").is_visible()
+    wizard.screenshot(path=str(artifacts / "wizard-suggestion-withheld.png"), full_page=True)
     wizard.click('#wz-buttons button[data-command="no"]')  # the wizard saw a head shake, not a nod
     wizard.wait_for_selector("#wz-suggestion[hidden]", state="attached")
     wizard.wait_for_function(

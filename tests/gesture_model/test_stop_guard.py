@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 import torch
 
-from gesture_model.calibration import stop_guard
+from gesture_model.calibration import stop_guard, trusted_confidence
 from gesture_model.datasets import GestureDataset
 from gesture_model.predict import GesturePredictor, Prediction, StreamUpdate
 from gesture_model.presets import get_preset
@@ -50,6 +50,40 @@ def test_auto_accept_never_takes_a_likely_stop_for_another_command() -> None:
     assert not auto.applies(None, 0.99)
     assert not AutoAccept(enabled=False).applies(CommandName.YES, 1.0)
     assert auto.to_json()["stop_veto"] == 0.02
+    # Why a suggestion waits for the wizard, as the console shows it.
+    assert auto.withheld(CommandName.YES, 0.98, floor=0.97) is None
+    assert auto.withheld(CommandName.YES, 0.5) == "confidence under the threshold 0.90"
+    assert auto.withheld(CommandName.YES, 0.97, floor=0.97) == "this model auto-accepts this gesture only above 0.97"
+    assert "never auto-accepted" in auto.withheld(CommandName.COME, 0.999, floor=1.0)
+    assert not auto.applies(CommandName.COME, 1.0, floor=1.0)
+    assert auto.withheld(CommandName.YES, 0.97, stop_probability=0.03) == "it may be a stop (stop probability 0.03)"
+
+
+def test_the_trusted_confidence_is_the_lowest_above_which_validation_suggestions_were_97_percent_right() -> None:
+    names = ("yes", "left", "no_gesture")
+
+    def clips(confidences: list[float], right: list[bool], predicted: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        probabilities = np.zeros((len(confidences), 3))
+        probabilities[:, predicted] = confidences
+        probabilities[:, (predicted + 1) % 3] = 1 - np.array(confidences)
+        labels = np.array([predicted if r else (predicted + 1) % 3 for r in right])
+        return probabilities, labels
+
+    # 40 suggestions from 0.99 down to 0.55, the 13th and the last two wrong: the 38 most confident are
+    # 37 right (97.4%), the 39 most confident 37 (94.9%).
+    confidences = list(np.linspace(0.99, 0.55, 40).round(4))
+    right = [n not in (12, 38, 39) for n in range(40)]
+    probabilities, labels = clips(confidences, right)
+    trusted = trusted_confidence(probabilities, labels, names)
+    assert trusted == confidences[38]  # must exceed the first one left out
+    covered = [r for c, r in zip(confidences, right, strict=True) if c > trusted]
+    assert (len(covered), sum(covered)) == (38, 37)
+    assert trusted_confidence(*clips(confidences, [True] * 40), names) == 0.0  # always right: every suggestion
+    # The most confident ones wrong: no confidence gets 97% on a tenth of the clips, never auto-accepted.
+    assert trusted_confidence(*clips(confidences, [False] * 5 + [True] * 35), names) == 1.0
+    # Answers of the model's own no_gesture class are never suggestions, so never covered.
+    none_probabilities, none_labels = clips([0.99] * 10, [True] * 10, predicted=2)
+    assert trusted_confidence(none_probabilities, none_labels, names) == 1.0
 
 
 def _with_stop(dataset: GestureDataset) -> GestureDataset:
@@ -74,6 +108,8 @@ def test_the_checkpoint_and_the_predictor_carry_the_stop_guard(stop_model: Train
                                                                static_dataset: GestureDataset) -> None:
     floors = stop_model.auto_accept_floor
     assert set(floors) == set(stop_model.preset.labels) - {"stop"}
+    trusted = stop_model.metrics["trusted_confidence"]
+    assert all(value >= trusted for value in floors.values())  # the higher of the stop guard and the trust
     assert all(0.0 <= value <= 1.0 for value in floors.values())
     path = stop_model.save(tmp_path / "static.pt")
     predictor = GesturePredictor.from_checkpoint(path)

@@ -208,7 +208,15 @@ def test_predictions_accept_override_reject(client: TestClient, db: Session) -> 
         receive(ws, is_type("auto_accept"))
         client.post(f"/api/blocks/{block}/predictions", headers=headers,
                     json={"gesture": "attention", "confidence": 0.95, "id": "p4"})
+        shown = receive(ws, lambda m: m["type"] == "prediction" and m["prediction"] and m["prediction"]["id"] == "p4")
+        assert shown["prediction"]["auto_accept"] and shown["prediction"]["auto_withheld"] is None
         receive(ws, is_event("prediction.decision", prediction_id="p4"))
+        # Auto-accept on, a suggestion under its threshold: the console is told why it waits for the wizard.
+        client.post(f"/api/blocks/{block}/predictions", headers=headers,
+                    json={"gesture": "attention", "confidence": 0.5, "id": "p5"})
+        shown = receive(ws, lambda m: m["type"] == "prediction" and m["prediction"] and m["prediction"]["id"] == "p5")
+        assert not shown["prediction"]["auto_accept"]
+        assert shown["prediction"]["auto_withheld"] == "confidence under the threshold 0.90"
 
     decisions = {e.payload["prediction_id"]: e.payload for e in events(db, block, "prediction.decision")}
     assert decisions["p1"]["decision"] == "accept" and decisions["p1"]["command"] == "turn_left"
@@ -217,7 +225,7 @@ def test_predictions_accept_override_reject(client: TestClient, db: Session) -> 
     assert decisions["p3"]["decision"] == "reject" and decisions["p3"]["command"] is None
     assert decisions["p4"]["decision"] == "auto_accept" and decisions["p4"]["decision_latency_ms"] >= 50
     assert all(d["decision_latency_ms"] >= 0 for d in decisions.values())
-    assert len(events(db, block, "prediction.received")) == 4
+    assert len(events(db, block, "prediction.received")) == 5
 
 
 def test_remote_socket_needs_pairing_and_sends_only_pad_commands(client: TestClient, db: Session) -> None:
