@@ -363,13 +363,6 @@ class Augmenter:
             out[..., velocity_slice] = (amplitude[:, None, None, None] * velocity @ transform).reshape(count, steps, -1)
         return out
 
-    def changes_sequences(self) -> bool:
-        """Whether :meth:`augment` can change a batch (if not, it returns it as it is and draws nothing)."""
-        config = self.config
-        geometry = self.pose_slices is not None and bool(config.rotate_deg or config.scale_jitter or config.amplitude_jitter)
-        return bool(config.time_warp or geometry or self.distance is not None
-                    or (config.hand_dropout and self.hand_slices))
-
     def augment(self, batch: np.ndarray, mask: np.ndarray, distances: np.ndarray | None = None) -> np.ndarray:
         """Time warp and geometry augmentation of padded crops ``(B, T, D)``, distance (with the clips'
         ``distances``), then hand dropout for whole crops (as if the hand detector had failed throughout)."""

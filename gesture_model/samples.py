@@ -148,17 +148,6 @@ def pad_arrays(sequences: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]
     return batch, mask
 
 
-def pad_arrays_steps_last(sequences: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`pad_arrays` with each padded sequence transposed: a ``(B, D, L)`` batch and the ``(B, L)`` mask."""
-    length = max(len(s) for s in sequences)
-    batch = np.zeros((len(sequences), sequences[0].shape[1], length), np.float32)
-    mask = np.zeros((len(sequences), length), dtype=bool)
-    for row, sequence in enumerate(sequences):
-        batch[row, :, : len(sequence)] = sequence.T
-        mask[row, : len(sequence)] = True
-    return batch, mask
-
-
 def pad(sequences: Sequence[np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
     batch, mask = pad_arrays(sequences)
     return torch.from_numpy(batch), torch.from_numpy(mask)

@@ -57,7 +57,6 @@ from gesture_model.samples import (
     input_dim,
     pad,
     pad_arrays,
-    pad_arrays_steps_last,
 )
 
 # --------------------------------------------------------------------------------------------- optimisation
@@ -77,6 +76,12 @@ def _optimizer(model: nn.Module, config: TrainConfig) -> torch.optim.Optimizer:
 # copied into that layout in the forward pass and again in the backward pass of every step. The values,
 # and so the trained weights and every result, are the same bit for bit (only the memory layout differs).
 STEPS_LAST = ("temporal_cnn",)
+
+
+def steps_last(x: torch.Tensor, architecture: str) -> torch.Tensor:
+    """A padded batch ``(B, T, D)`` as the model of ``architecture`` reads it best: for :data:`STEPS_LAST`,
+    the same values as a view of a ``(B, D, T)`` tensor."""
+    return x.transpose(1, 2).contiguous().transpose(1, 2) if architecture in STEPS_LAST else x
 
 
 def forward(model: nn.Module, architecture: str, x: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
@@ -143,16 +148,11 @@ class _Trainer:
             y = torch.from_numpy(data.labels[batch])
             if self.preset.features.sequence_steps:
                 self._step(torch.from_numpy(np.stack(chosen)), y)
-            elif self.preset.architecture in STEPS_LAST and not self.augmenter.changes_sequences():
-                padded, mask = pad_arrays_steps_last(chosen)
-                self._step(torch.from_numpy(padded).transpose(1, 2), y, torch.from_numpy(mask))
             else:
                 padded, mask = pad_arrays(chosen)
                 distances = data.distances[batch] if data.distances is not None else None
                 x = torch.from_numpy(self.augmenter.augment(padded, mask, distances))
-                if self.preset.architecture in STEPS_LAST:
-                    x = x.transpose(1, 2).contiguous().transpose(1, 2)
-                self._step(x, y, torch.from_numpy(mask))
+                self._step(steps_last(x, self.preset.architecture), y, torch.from_numpy(mask))
 
     @torch.no_grad()
     def clip_logits(self, data: StaticData | SequenceData) -> torch.Tensor:
@@ -176,13 +176,8 @@ def clip_logits(model: nn.Module, architecture: str, data: StaticData | Sequence
                                                                        for s in sequences])))
     views = [test_views(sequence, spec) for sequence in sequences]
     owner = torch.tensor([number for number, clip_views in enumerate(views) for _ in clip_views])
-    flat = [view for clip_views in views for view in clip_views]
-    if architecture in STEPS_LAST:
-        batch, steps = pad_arrays_steps_last(flat)
-        x, mask = torch.from_numpy(batch).transpose(1, 2), torch.from_numpy(steps)
-    else:
-        x, mask = pad(flat)
-    logits = forward(model, architecture, x, mask)
+    x, mask = pad([view for clip_views in views for view in clip_views])
+    logits = forward(model, architecture, steps_last(x, architecture), mask)
     sums = torch.zeros(len(sequences), logits.shape[1], dtype=logits.dtype).index_add_(0, owner, logits)
     return sums / torch.bincount(owner, minlength=len(sequences)).clamp(min=1)[:, None].to(logits.dtype)
 
