@@ -232,22 +232,17 @@ def _run_fold(dataset: GestureDataset, task: str, preset: str | Preset, held_out
     }
 
 
-def _shared_inner_jobs(dataset: GestureDataset, task: str, preset: str | Preset, chosen: Preset,
-                       jobs: list[tuple[Any, ...]]) -> tuple[list[tuple[Any, ...]], list[list[tuple[int, int]]]] | None:
-    """The distinct inner-fold trainings of all folds' nested selections, and per fold where its inner
-    folds' logits come from (job index, position of its validation clips in that job): folds whose inner
-    fold trains on the same clips with the same seed (with 7 of 8 subjects in training, 7 of the 24 inner
-    folds repeat another fold's) share one training. None when the preset's inner trainings depend on
-    more than their clips (:func:`shareable_inner_trainings`)."""
-    if not shareable_inner_trainings(chosen):
-        return None
+def _shared_inner_jobs(task: str, preset: str | Preset, chosen: Preset, seed: int,
+                       fold_clips: list[list[Clip]]) -> tuple[list[tuple[Any, ...]], list[list[tuple[int, int]]]]:
+    """The distinct inner-fold trainings of all folds' nested selections (``fold_clips``: each fold's
+    training clips), and per fold where its inner folds' logits come from (job index, position of its
+    validation clips in that job): folds whose inner fold trains on the same clips with the same seed
+    (with 7 of 8 subjects in training, 7 of the 24 inner folds repeat another fold's) share one training.
+    Only for a preset whose inner trainings depend on their clips alone (:func:`shareable_inner_trainings`)."""
     inner_jobs: list[tuple[Any, ...]] = []
     index: dict[tuple[int, tuple[str, ...]], int] = {}
     where = []
-    for _held_out, train_subjects, seed, *_ in jobs:
-        with warnings.catch_warnings():  # the fold's own training warns (in its worker)
-            warnings.simplefilter("ignore")
-            _, clips, _ = training_clips(dataset, task, chosen, train_subjects)
+    for clips in fold_clips:
         refs = []
         for number, (train_clips, val_clips) in enumerate(inner_splits(clips, chosen, seed)[1]):
             key = (inner_seed(seed, number), tuple(c.clip_id for c in train_clips))
@@ -308,8 +303,13 @@ def loso(
         jobs.append((subject, others, seed))
     fold_jobs = [(task, preset, subject, others, seed, tuple(test_fps), held_poses) for subject, others, seed in jobs]
     started = time.perf_counter()
-    shared = _shared_inner_jobs(dataset, task, preset, chosen, jobs)
-    inner_jobs, where = shared if shared is not None else ([], [])
+    shared = shareable_inner_trainings(chosen)
+    fold_clips = []
+    if shared:
+        with warnings.catch_warnings():  # each fold's own training warns (in its worker)
+            warnings.simplefilter("ignore")
+            fold_clips = [training_clips(dataset, task, chosen, others)[1] for _, others, _ in jobs]
+    inner_jobs, where = _shared_inner_jobs(task, preset, chosen, seed, fold_clips) if shared else ([], [])
     workers = max(1, min(workers or os.cpu_count() or 1, max(len(jobs), len(inner_jobs))))
 
     def longest_first(map_jobs: Any, function: Any, inputs: list[Any], sizes: list[float]) -> list[Any]:
@@ -323,17 +323,15 @@ def loso(
     def run(map_jobs: Any) -> list[dict[str, Any]]:
         inner_results = longest_first(map_jobs, _inner_job, inner_jobs, [len(job[3]) for job in inner_jobs])
         inputs, sizes = [], []
-        for job, refs in zip(fold_jobs, where or [[]] * len(fold_jobs), strict=True):
-            if shared is None:
+        for job, refs, clips in zip(fold_jobs, where or [[]] * len(fold_jobs), fold_clips or [[]] * len(fold_jobs),
+                                    strict=True):
+            if not shared:
                 inputs.append((*job, None))
                 sizes.append(0.0)
                 continue
             inner = [inner_results[i][0][position] for i, position in refs]
             inputs.append((*job, (inner, sum(inner_results[i][1] for i, _ in refs))))
             # The final training's length: the epochs its selection will choose, times its clips.
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                _, clips, _ = training_clips(dataset, task, chosen, job[3])
             sizes.append(float(select_epochs(clips, chosen, seed, inner=inner).epochs * len(clips)))
         return longest_first(map_jobs, _fold_job, inputs, sizes)
 

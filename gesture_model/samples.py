@@ -37,6 +37,11 @@ def clip_label(clip: Clip, labels: Sequence[str], *, mirrored: bool = False) -> 
     return labels.index(gesture)
 
 
+def clip_labels(clips: Sequence[Clip], labels: Sequence[str]) -> np.ndarray:
+    """The label index of each clip, as validation data of ``clips`` holds them."""
+    return np.array([clip_label(c, labels) for c in clips], dtype=np.int64)
+
+
 def clip_distance(clip: Clip) -> int:
     """The camera distance of a clip in whole metres (0 when the manifest does not say)."""
     try:
@@ -151,10 +156,6 @@ def pad_arrays(sequences: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]
 def pad(sequences: Sequence[np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
     batch, mask = pad_arrays(sequences)
     return torch.from_numpy(batch), torch.from_numpy(mask)
-
-
-def data_labels(data: StaticData | SequenceData) -> np.ndarray:
-    return data.clip_labels.numpy() if isinstance(data, StaticData) else data.labels
 
 
 def build_data(clips: Sequence[Clip], preset: Preset, *, training: bool,

@@ -53,7 +53,7 @@ from gesture_model.samples import (
     StaticData,
     build_data,
     clip_distance,
-    clip_label,
+    clip_labels,
     input_dim,
     pad,
     pad_arrays,
@@ -251,11 +251,6 @@ def validation_logits(train_clips: Sequence[Clip], val_sets: Sequence[Sequence[C
     return logits_at
 
 
-def clip_labels(clips: Sequence[Clip], preset: Preset) -> np.ndarray:
-    """The label index of each clip (what :func:`data_labels` gives for validation data of ``clips``)."""
-    return np.array([clip_label(c, preset.labels) for c in clips], dtype=np.int64)
-
-
 def select_epochs(clips: Sequence[Clip], preset: Preset, seed: int, cache: FeatureCache | None = None,
                   distance: DistanceAugmentation | None = None,
                   inner: Sequence[Sequence[np.ndarray]] | None = None) -> Selection:
@@ -279,7 +274,7 @@ def select_epochs(clips: Sequence[Clip], preset: Preset, seed: int, cache: Featu
                                                                 inner_seed(seed, number), cache, distance)[0]
         else:
             logits_at = inner[number]
-        labels = clip_labels(val_clips, preset)
+        labels = clip_labels(val_clips, preset.labels)
         fold_distances.append(np.array([clip_distance(c) for c in val_clips], dtype=np.int64))
         for index, logits in enumerate(logits_at):
             accuracy[number, index] = float((logits.argmax(1) == labels).mean())
