@@ -153,18 +153,10 @@ def trusted_confidence(probabilities: np.ndarray, labels: np.ndarray, names: Seq
     confidence = probabilities.max(axis=1)
     if "no_gesture" in names:
         confidence = np.where(predicted == list(names).index("no_gesture"), 0.0, confidence)
-    correct = predicted == np.asarray(labels)
-    order = np.argsort(-confidence, kind="stable")
-    sorted_conf, hits = confidence[order], np.cumsum(correct[order])
-    best = 0  # the most suggestions, taken from the most confident down, that are right often enough
-    for k in range(1, len(order) + 1):
-        if sorted_conf[k - 1] <= 0.0:
-            break
-        if k < len(order) and sorted_conf[k] == sorted_conf[k - 1]:
-            continue  # ties: a threshold takes all predictions of that confidence or none
-        if hits[k - 1] >= accuracy * k:
-            best = k
-    if best < max(1, min_share * len(order)):
+    points = coverage_curve(confidence, predicted == np.asarray(labels))
+    # The widest threshold, among real suggestions, whose suggestions are right often enough.
+    good = [n for n, p in enumerate(points) if p["threshold"] > 0 and p["accuracy"] >= accuracy]
+    if not good or points[good[-1]]["coverage"] < min_share:
         return 1.0
     # "must exceed": the next confidence down, the first one left out (0: every suggestion qualifies)
-    return float(sorted_conf[best]) if best < len(order) else 0.0
+    return points[good[-1] + 1]["threshold"] if good[-1] + 1 < len(points) else 0.0
