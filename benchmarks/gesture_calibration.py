@@ -88,6 +88,14 @@ def command_of(label: str) -> CommandName | None:
         return None
 
 
+def stop_probability(row: dict[str, Any], static_stop: dict[tuple[int, str], float] | None) -> float | None:
+    """The stop probability the live pipeline passes with a suggestion: the model's own, else (a dynamic
+    model) the static model's on the same clip."""
+    if row["stop_probability"] is None and static_stop is not None:
+        return static_stop.get((row["seed"], row["clip_id"]))
+    return row["stop_probability"]
+
+
 def stop_guard_summary(rows: list[dict[str, Any]], static_stop: dict[tuple[int, str], float] | None = None,
                        ) -> dict[str, Any]:
     """Per auto-accept threshold: stops (true class stop, or a held stop pose) auto-accepted as another
@@ -100,9 +108,7 @@ def stop_guard_summary(rows: list[dict[str, Any]], static_stop: dict[tuple[int, 
             command = command_of(row["predicted"])
             if command is None or command is CommandName.STOP:
                 continue
-            stop_p = row["stop_probability"]
-            if stop_p is None and static_stop is not None:
-                stop_p = static_stop.get((row["seed"], row["clip_id"]))
+            stop_p = stop_probability(row, static_stop)
             at_bare = auto.applies(command, row["confidence"])  # no stop probability, no floor: the threshold
             at_guard = auto.applies(command, row["confidence"], stop_probability=stop_p, floor=row["auto_accept_floor"])
             is_stop = row["gesture"] == "stop"
@@ -141,9 +147,7 @@ def auto_accept_summary(rows: list[dict[str, Any]], static_stop: dict[tuple[int,
             taken = right = 0
             for row in rows:
                 command = command_of(row["predicted"])
-                stop_p = row["stop_probability"]
-                if stop_p is None and static_stop is not None:
-                    stop_p = static_stop.get((row["seed"], row["clip_id"]))
+                stop_p = stop_probability(row, static_stop)
                 if how == "threshold_only":
                     applies = auto.applies(command, row["confidence"])
                 else:
