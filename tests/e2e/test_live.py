@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from live.fixtures import iri_root_or_skip, train_static_checkpoint
+from live.fixtures import EveryFrameVideo, iri_root_or_skip, train_static_checkpoint
 from support import LiveServer
 
 from study_app.config import Settings
@@ -35,10 +35,14 @@ def make_server(tmp_path: Path, **extra: Any) -> LiveServer:
 
 
 @pytest.fixture
-def model_server(tmp_path: Path, left_clip: Path) -> Iterator[LiveServer]:
+def model_server(tmp_path: Path, left_clip: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[LiveServer]:
     checkpoint = train_static_checkpoint(left_clip.parents[2], tmp_path / "model")
-    with make_server(tmp_path, gesture_static_checkpoint=checkpoint, camera=str(left_clip),
-                     live_hold_frames=3) as live:
+    # The clip plays so that every frame is classified: a loaded machine dropping frames (a camera's
+    # latest-frame-wins) changes which frames the briefly trained model sees, and its few `yes` frames
+    # as the arm rises can then come in a row. tests/live covers dropping; this test covers the console.
+    monkeypatch.setattr("study_app.live.manager.source_from_spec",
+                        lambda spec, video_speed=1.0: EveryFrameVideo(spec))
+    with make_server(tmp_path, gesture_static_checkpoint=checkpoint, camera=str(left_clip)) as live:
         yield live
 
 

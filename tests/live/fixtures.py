@@ -1,13 +1,18 @@
 """Shared by tests/live and tests/e2e/test_live*.py: a tiny static checkpoint trained from the real
-dataset (a few seconds), and the dataset's location (skipping when absent)."""
+dataset (a few seconds), the dataset's location (skipping when absent), and a video camera that
+classifies the same frames however loaded the machine is."""
 
 from __future__ import annotations
 
 import dataclasses
+import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 from support import datasets_root
+
+from study_app.live.sources import Frame, VideoFileSource
 
 TRAIN_SUBJECTS = ["S1", "S2", "S3"]
 
@@ -36,3 +41,24 @@ def train_static_checkpoint(iri_root: Path, folder: Path) -> Path:
     # refuses; stored as a plain string until gesture_model does so itself.
     checkpoint["torch_version"] = str(checkpoint["torch_version"])
     return save_checkpoint(checkpoint, folder / "static.pt")
+
+
+class EveryFrameVideo(VideoFileSource):
+    """A clip played as the camera that never gets ahead of the pipeline: each frame is offered once the
+    previous one was taken. A loaded machine then changes how long the clip takes, never which frames
+    are classified (a real camera's latest-frame-wins drops, timed by the wall clock, would). Frames are
+    stamped with the clip's own time, so the predictor's time window holds the same frames however
+    slowly a busy machine processes them."""
+
+    _start_ns: int | None = None
+
+    def _push(self, *, source_time_s: float | None = None, **frame: Any) -> Frame:
+        while not self.slot.wait_empty(0.5) and not self._stop.is_set():
+            pass
+        assert source_time_s is not None, "a video file's frames carry their time in the clip"
+        if self._start_ns is None:
+            self._start_ns = time.monotonic_ns()
+        self._seq += 1
+        stamped = Frame(self._seq, self._start_ns + round(source_time_s * 1e9), source_time_s=source_time_s, **frame)
+        self.slot.put(stamped)
+        return stamped

@@ -244,8 +244,8 @@ def test_a_clip_played_as_the_camera_exports_its_annotated_frames(db: Session, s
                                                                   tmp_path: Path) -> None:
     """Real MediaPipe on a dataset clip through the live pipeline, recorded as the server records."""
     pytest.importorskip("mediapipe", reason="the live pipeline needs the pose extra (MediaPipe)")
-    from live.fixtures import iri_root_or_skip
-    from live.test_pipeline import EveryFrameVideo, run_until_ended
+    from live.fixtures import EveryFrameVideo, iri_root_or_skip
+    from live.test_pipeline import run_until_ended
 
     from study_app.live.pipeline import LivePipeline, load_models
     from study_app.live.recorder import Recording

@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
+from live.fixtures import EveryFrameVideo
 
 from study_app.live.pipeline import (
     LivePipeline,
@@ -31,27 +31,6 @@ def synthetic_video(path: Path, frames: int = 20, fps: float = 20.0) -> Path:
         writer.write(image)
     writer.release()
     return path
-
-
-class EveryFrameVideo(VideoFileSource):
-    """A clip played as the camera that never gets ahead of the pipeline: each frame is offered once the
-    previous one was taken. A loaded machine then changes how long the clip takes, never which frames
-    are classified (a real camera's latest-frame-wins drops, timed by the wall clock, would). Frames are
-    stamped with the clip's own time, so the predictor's time window holds the same frames however
-    slowly a busy machine processes them."""
-
-    _start_ns: int | None = None
-
-    def _push(self, *, source_time_s: float | None = None, **frame: Any) -> Frame:
-        while not self.slot.wait_empty(0.5) and not self._stop.is_set():
-            pass
-        assert source_time_s is not None, "a video file's frames carry their time in the clip"
-        if self._start_ns is None:
-            self._start_ns = time.monotonic_ns()
-        self._seq += 1
-        stamped = Frame(self._seq, self._start_ns + round(source_time_s * 1e9), source_time_s=source_time_s, **frame)
-        self.slot.put(stamped)
-        return stamped
 
 
 def run_until_ended(pipeline: LivePipeline, timeout_s: float = 120.0) -> None:
