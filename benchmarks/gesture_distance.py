@@ -17,9 +17,18 @@ line each, so a stopped run still leaves whole seeds; the last line summarises
 (``gesture_nested.summarise``). ``--no-hands``: the presets without hand landmarks (when only static
 clips have hands extracted: ``import-iri --no-dynamic-hands``).
 
+``--imitated DIR`` (repeatable): instead of the augmentation, clips made from the upstream videos by
+``gesture-model imitate-distance`` (the 4 m videos shrunk to look like 6 m, or ``--to-m 4``: the same
+videos through MediaPipe unshrunk, the control for "more clips of the same people"). Every outer fold
+trains the preset on its training subjects' real clips alone ("off") and with each set's clips of the
+same training subjects added (never the held-out subject's copies: they keep its subject name); the
+held-out subject's real clips alone are scored.
+
 Run: nice -n 10 .venv/bin/python benchmarks/gesture_distance.py --measure
      nice -n 10 .venv/bin/python benchmarks/gesture_distance.py [--task both] [--seeds 0,1,2]
          [--strength 1] [--no-hands] [--save /tmp/gesture_distance_runs.json]
+     nice -n 10 .venv/bin/python benchmarks/gesture_distance.py --imitated data/datasets/iri-6m-shrunk
+         [--imitated data/datasets/iri-4m-again]
 """
 
 from __future__ import annotations
@@ -34,11 +43,13 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+import pandas as pd
 import torch
 from _gesture_data import imported_dataset, save_runs  # benchmarks/_gesture_data.py
 from gesture_nested import summarise  # benchmarks/gesture_nested.py
 
 from gesture_model.augmentation import measure_distance
+from gesture_model.datasets import GestureDataset
 from gesture_model.evaluate import metrics_from_predictions, predict_clips
 from gesture_model.presets import Preset, get_preset
 from gesture_model.train import train_model
@@ -81,33 +92,72 @@ def _fold(job: tuple[Any, str, Preset, str, list[str], int, float]) -> dict[str,
     return out
 
 
+def with_clips(dataset: GestureDataset, extra: GestureDataset) -> GestureDataset:
+    """``dataset`` with ``extra``'s clips added under their own subjects (an imitated clip belongs to
+    the person filmed: leave-subject-out never trains on a copy of the held-out person)."""
+    return GestureDataset(manifest=pd.concat([dataset.manifest, extra.manifest], ignore_index=True),
+                          pose=dataset.pose | extra.pose, hands=dataset.hands | extra.hands,
+                          hands_detected=dataset.hands_detected | extra.hands_detected, info=dataset.info)
+
+
+def _video_fold(job: tuple[Any, dict[str, Any], str, Preset, str, list[str], int]) -> dict[str, Any]:
+    """One outer fold: the preset trained on the training subjects' real clips alone ("off") and with
+    each set of imitated clips of the same subjects added; the held-out subject's real clips scored."""
+    dataset, extras, task, preset, held_out, train_subjects, seed = job
+    torch.set_num_threads(1)
+    started = time.perf_counter()
+    test_clips = dataset.select(kind=task, subjects=[held_out]).clips()
+    out: dict[str, Any] = {"subject": held_out}
+    for name, extra in (("off", None), *extras.items()):
+        training = dataset if extra is None else with_clips(dataset, extra)
+        trained = train_model(training, task, preset, subjects=train_subjects, seed=seed)
+        out[name] = predict_clips(trained, test_clips)
+        out[f"{name}_epochs"] = trained.metrics["epochs"]
+    out["seconds"] = time.perf_counter() - started
+    return out
+
+
 def run_variants(dataset: Any, task: str, preset: Preset, seed: int, strength: float,
-                 workers: int) -> dict[str, dict[str, Any]]:
-    """Per variant (off, on, nested) a LOSO result in the shape ``gesture_nested.summarise`` reads."""
+                 workers: int, extras: dict[str, Any] | None = None) -> dict[str, dict[str, Any]]:
+    """Per variant (off, on, nested; or off and one per set of imitated clips in ``extras``) a LOSO
+    result in the shape ``gesture_nested.summarise`` reads."""
     subjects = dataset.select(kind=task).subjects()
-    jobs = [(dataset, task, preset, s, [o for o in subjects if o != s], seed, strength) for s in subjects]
+    others = {s: [o for o in subjects if o != s] for s in subjects}
+    if extras:
+        variants: tuple[str, ...] = ("off", *extras)
+        fold, jobs = _video_fold, [(dataset, extras, task, preset, s, others[s], seed) for s in subjects]
+    else:
+        variants, fold = VARIANTS, _fold
+        jobs = [(dataset, task, preset, s, others[s], seed, strength) for s in subjects]
     started = time.perf_counter()
     with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        folds = list(pool.map(_fold, jobs))
+        folds = list(pool.map(fold, jobs))
     seconds = time.perf_counter() - started
     runs = {}
-    for variant in VARIANTS:
+    for variant in variants:
         rows = [row for fold in folds for row in fold[variant]]
         metrics = metrics_from_predictions(rows, preset.labels)
         metrics.update({"task": task, "preset": f"{preset.name}/{variant}", "seed": seed, "seconds": seconds,
                         "predictions": rows, "folds": [{"subject": f["subject"]} for f in folds]})
         runs[variant] = metrics
-    runs["nested"]["folds"] = [{k: v for k, v in f.items() if k not in VARIANTS} for f in folds]
+    if not extras:
+        runs["nested"]["folds"] = [{k: v for k, v in f.items() if k not in VARIANTS} for f in folds]
     return runs
 
 
 def run_summary(runs: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    nested = runs["nested"]
-    return {
-        "task": nested["task"], "seed": nested["seed"], "seconds": round(nested["seconds"], 1),
+    off = runs["off"]
+    summary = {
+        "task": off["task"], "seed": off["seed"], "seconds": round(off["seconds"], 1),
         **{variant: {"macro_f1": round(run["macro_f1"], 4), "accuracy": round(run["accuracy"], 4),
                      "by_distance": {d: round(v["accuracy"], 4) for d, v in run["by_distance"].items()}}
            for variant, run in runs.items()},
+    }
+    if "nested" not in runs:
+        return summary
+    nested = runs["nested"]
+    return {
+        **summary,
         "chosen_strength": {f["subject"]: f["chosen_strength"] for f in nested["folds"]},
         "inner": {f["subject"]: {v: (c["val_accuracy_smoothed"], c["val_accuracy_by_distance"].get("6m"))
                                  for v, c in f["inner"].items()} for f in nested["folds"]},
@@ -123,6 +173,9 @@ def main() -> int:
     parser.add_argument("--strength", type=float, default=1.0, help="the strength the inner folds weigh against off")
     parser.add_argument("--no-hands", action="store_true", help="the presets without hand landmarks")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--imitated", type=Path, action="append", default=[],
+                        help="a dataset of imitated clips (gesture-model imitate-distance): trained on beside the "
+                             "real clips, against the real clips alone; repeat for several")
     parser.add_argument("--save", type=Path, help="write every held-out prediction here (JSON, outside the repo)")
     args = parser.parse_args()
     dataset = imported_dataset(args.data)
@@ -132,25 +185,31 @@ def main() -> int:
     tasks = ("static", "dynamic") if args.task == "both" else (args.task,)
     seeds = [int(s) for s in args.seeds.split(",") if s]
     started = time.perf_counter()
-    runs: dict[str, dict[str, list[dict[str, Any]]]] = {t: {v: [] for v in VARIANTS} for t in tasks}
+    extras = {path.name: imported_dataset(path) for path in args.imitated}
+    variants = ("off", *extras) if extras else VARIANTS
+    runs: dict[str, dict[str, list[dict[str, Any]]]] = {t: {v: [] for v in variants} for t in tasks}
     for seed in seeds:
         for task in tasks:
             preset = get_preset(task, "best")
             if args.no_hands:
                 preset = replace(preset, features=replace(preset.features, hands=False))
-            result = run_variants(dataset, task, preset, seed, args.strength, args.workers)
+            result = run_variants(dataset, task, preset, seed, args.strength, args.workers, extras)
             for variant, run in result.items():
                 runs[task][variant].append(run)
             if args.save is not None:
                 save_runs([r for by_variant in runs.values() for rs in by_variant.values() for r in rs], args.save)
             print(json.dumps({"progress": run_summary(result)}), flush=True)
-    summary: dict[str, Any] = {"benchmark": "gesture_distance", "protocol": "nested leave-one-subject-out, the "
-                               "distance augmentation chosen on inner folds", "strength": args.strength,
-                               "hands": not args.no_hands, "seeds": seeds}
+    protocol = ("leave-one-subject-out, imitated clips of the training subjects added to training"
+                if extras else "nested leave-one-subject-out, the distance augmentation chosen on inner folds")
+    summary: dict[str, Any] = {"benchmark": "gesture_distance", "protocol": protocol, "strength": args.strength,
+                               "hands": not args.no_hands, "seeds": seeds,
+                               "imitated": {name: extra.info.get("imitated") for name, extra in extras.items()}}
     for task, by_variant in runs.items():
         labels = get_preset(task, "best").labels
         for variant, task_runs in by_variant.items():
             summary[f"{task}/{variant}"] = summarise(task_runs, labels)
+        if extras:
+            continue
         summary[f"{task}/nested"]["chosen_strengths"] = [f["chosen_strength"] for r in by_variant["nested"]
                                                          for f in r["folds"]]
     summary["seconds"] = round(time.perf_counter() - started, 1)

@@ -4,6 +4,7 @@
 
     gesture-model import-iri SRC OUT
     gesture-model extract VIDEO_DIR OUT
+    gesture-model imitate-distance SRC OUT [--from-m 4] [--to-m 6]
     gesture-model train --data DS [--data DS2 ...] --task static|dynamic --preset paper|best --out CKPT [--subjects S1,S2] [--seed N]
     gesture-model evaluate --checkpoint CKPT --data DS [--data DS2 ...] [--subjects S9,S10] --json OUT
     gesture-model loso --data DS [--data DS2 ...] --task static|dynamic --preset P --json OUT
@@ -78,6 +79,19 @@ def cmd_import_iri(args: argparse.Namespace) -> int:
     counts = dataset.manifest.groupby("kind").size().to_dict()
     print(f"imported {len(dataset)} clips ({counts}) of {len(dataset.subjects())} subjects into {args.out}; "
           f"hands: {'yes' if dataset.has_hands else 'no'}")
+    return 0
+
+
+def cmd_imitate_distance(args: argparse.Namespace) -> int:
+    from gesture_model.datasets import imitate_distance
+
+    dataset = imitate_distance(args.src, args.out, from_m=args.from_m, to_m=args.to_m, shrink=args.shrink,
+                               hand_frames=args.hand_frames, subjects=_subjects(args.subjects), workers=args.workers,
+                               progress=not args.quiet)
+    counts = dataset.manifest.groupby("kind").size().to_dict()
+    left_out = dataset.info["imitated"]["left_out"]
+    print(f"imitated {len(dataset)} clips ({counts}) at {args.to_m} m from {args.from_m} m into {args.out}"
+          + (f"; {left_out} left out (nobody found)" if left_out else ""))
     return 0
 
 
@@ -174,6 +188,19 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_argument("--workers", type=int, default=None, help="processes for hand extraction (default: CPUs)")
     sub.add_argument("--quiet", action="store_true", help="no progress bars")
     sub.set_defaults(run=cmd_import_iri)
+
+    sub = commands.add_parser("imitate-distance", help="training clips at a farther distance, from shrunk videos "
+                                                       "of the upstream BodyGestureDataset")
+    sub.add_argument("src", help="BodyGestureDataset folder holding S1, S2, ...")
+    sub.add_argument("out", help="dataset folder to create")
+    sub.add_argument("--from-m", type=int, default=4, help="the distance of the videos to shrink (default 4)")
+    sub.add_argument("--to-m", type=int, default=6, help="the distance to imitate (default 6)")
+    sub.add_argument("--shrink", type=float, help="shrink factor instead of from/to (1: the videos as they are)")
+    sub.add_argument("--hand-frames", type=int, default=12, help="last frames of static clips to extract")
+    sub.add_argument("--subjects", help="only these subjects, e.g. S1,S2")
+    sub.add_argument("--workers", type=int, default=None, help="processes (default: CPUs)")
+    sub.add_argument("--quiet", action="store_true", help="no progress bars")
+    sub.set_defaults(run=cmd_imitate_distance)
 
     sub = commands.add_parser("extract", help="build a dataset from a folder of labelled videos")
     sub.add_argument("video_dir")

@@ -16,6 +16,7 @@ Everything loads with ``allow_pickle=False``. Importers:
   and (with MediaPipe installed) re-extracts hand landmarks from the videos, which the stored data lacks.
   Extracted hands are cached in the output folder and reused by a later import into the same folder.
 * :func:`extract_videos` runs MediaPipe over a folder of labelled videos.
+* :func:`imitate_distance` makes training clips at 6 m from the upstream 4 m videos, shrunk.
 """
 
 from __future__ import annotations
@@ -345,6 +346,83 @@ def import_iri(
         for job in jobs:
             dataset.hands[job.clip_id], dataset.hands_detected[job.clip_id] = results[job.clip_id]
         info["hands"] = settings
+    dataset.save(out)
+    return dataset
+
+
+@dataclass(frozen=True)
+class ImitationJob:
+    entry: dict[str, Any]
+    shrink: float
+    last_frames: int  # 0: every frame (dynamic clips, tracking mode)
+
+
+def _imitated_clip(job: ImitationJob) -> tuple[dict[str, Any], np.ndarray, np.ndarray, np.ndarray] | None:
+    """Pose and hands of one clip's video with every frame shrunk; None when nobody is found in it."""
+    from gesture_model.landmarks import extract_video
+
+    mode = "still" if job.last_frames else "tracking"  # as import_iri extracts each kind's hands
+    sequence = extract_video(job.entry["_video"], mode=mode, hands=True, last_frames=job.last_frames or None,
+                             shrink=job.shrink)
+    if not sequence.detected.any() or sequence.hands is None or sequence.hands_detected is None:
+        return None
+    return job.entry, fill_undetected(sequence.pose, sequence.detected), sequence.hands, sequence.hands_detected
+
+
+def imitate_distance(
+    src: str | Path,
+    out: str | Path,
+    *,
+    from_m: int = 4,
+    to_m: int = 6,
+    shrink: float | None = None,
+    hand_frames: int = DEFAULT_HAND_FRAMES,
+    subjects: Sequence[str] | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+) -> GestureDataset:
+    """A dataset folder ``out`` of clips at ``to_m`` imitated from the upstream videos filmed at ``from_m``: every frame shrunk by
+    ``from_m / to_m`` (or ``shrink``) about its centre, as the same camera would see the person farther
+    away, and MediaPipe Holistic run on it for pose and hands (static clips: their last ``hand_frames``
+    frames, still-image mode; dynamic clips: every frame, tracking mode). Only the 4 m clips are full
+    framed like the 6 m ones; the 1 m clips show the upper body, which no camera at 6 m sees.
+
+    Each imitated clip keeps its source clip's subject, gesture and repetition, so a leave-subject-out
+    split never trains on a copy of a held-out person's video; its clip id is the source's plus
+    ``~{to_m}m``, its ``distance_m`` is ``to_m`` and ``source`` says what it was made from. Training data
+    only: a held-out person is scored on real clips. Clips in which nobody is found are left out."""
+    scale = from_m / to_m if shrink is None else shrink
+    if not 0 < scale <= 1:
+        raise ValueError(f"the shrink factor must be in (0, 1], got {scale} (from {from_m} m to {to_m} m)")
+    entries = [e for e in _iri_entries(Path(src)) if int(e["distance_m"]) == from_m and e["_video"].is_file()]
+    if subjects is not None:
+        entries = [e for e in entries if e["subject"] in set(subjects)]
+    if not entries:
+        raise ValueError(f"{src} holds no videos filmed at {from_m} m" + (f" of {list(subjects)}" if subjects else ""))
+    from gesture_model.landmarks import require_mediapipe
+
+    require_mediapipe()
+    jobs = [ImitationJob(e, scale, hand_frames if e["kind"] == "static" else 0) for e in entries]
+    jobs.sort(key=lambda job: job.last_frames)  # the long dynamic clips first, so the workers finish together
+    workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
+    context = multiprocessing.get_context("spawn")  # as _extract_hands: no fork of a MediaPipe process
+    with ProcessPoolExecutor(max_workers=workers, initializer=_hand_worker_init, mp_context=context) as pool:
+        found = [r for r in _progress(pool.map(_imitated_clip, jobs), progress, "imitated clips", total=len(jobs))
+                 if r is not None]
+    rows, pose, hands, detected = [], {}, {}, {}
+    for entry, clip_pose, clip_hands, clip_detected in found:
+        clip_id = f"{entry['clip_id']}~{to_m}m"
+        fps = _video_fps_or_zero(entry["_video"])
+        rows.append({k: v for k, v in entry.items() if not k.startswith("_")} | {
+            "clip_id": clip_id, "distance_m": to_m, "n_frames": len(clip_pose), "fps": fps,
+            "source": f"{entry['source']} (video shrunk x{scale:.3g}: {from_m} m as {to_m} m)"})
+        pose[clip_id], hands[clip_id], detected[clip_id] = clip_pose, clip_hands, clip_detected
+    info = {"source": "BodyGestureDataset (IRI), distance imitated", "image_size": [640, 480],
+            "pose": f"extracted from shrunk video (x{scale:.3g})", "imitated": {"from_m": from_m, "to_m": to_m,
+                                                                            "shrink": scale, "left_out": len(jobs) - len(found)},
+            "hands": hand_settings(hand_frames, True)}
+    dataset = GestureDataset(manifest=pd.DataFrame(rows, columns=list(MANIFEST_COLUMNS)), pose=pose, hands=hands,
+                             hands_detected=detected, info=info)
     dataset.save(out)
     return dataset
 

@@ -201,6 +201,24 @@ def iter_video_frames(path: str | Path) -> Iterator[tuple[float, np.ndarray]]:
         capture.release()
 
 
+def shrink_frame(rgb: np.ndarray, scale: float) -> np.ndarray:
+    """The frame as a camera ``1 / scale`` times farther away would see it: the picture shrunk by
+    ``scale`` about its centre (area averaging, so a hand keeps only the pixels it would have) on a
+    canvas of the same size, filled with the frame's median colour. ``scale`` 1 returns the frame."""
+    if not 0 < scale <= 1:
+        raise ValueError(f"scale must be in (0, 1], got {scale}")
+    if scale == 1:
+        return rgb
+    cv2 = _require_cv2()
+    height, width = rgb.shape[:2]
+    small = cv2.resize(rgb, (max(1, round(width * scale)), max(1, round(height * scale))), interpolation=cv2.INTER_AREA)
+    canvas = np.empty_like(rgb)
+    canvas[:] = np.median(rgb.reshape(-1, rgb.shape[2]), axis=0).astype(rgb.dtype)
+    top, left = (height - small.shape[0]) // 2, (width - small.shape[1]) // 2
+    canvas[top : top + small.shape[0], left : left + small.shape[1]] = small
+    return canvas
+
+
 def _stack(frames: list[FrameLandmarks], timestamps: list[float], fps: float, hands: bool) -> LandmarkSequence:
     count = len(frames)
     pose = np.stack([f.pose for f in frames]) if count else np.zeros((0, N_POSE, 4), np.float32)
@@ -234,11 +252,13 @@ def extract_video(
     hands: bool = False,
     last_frames: int | None = None,
     model_complexity: int = 1,
+    shrink: float = 1.0,
 ) -> LandmarkSequence:
     """Landmarks of every frame of a video (or of its last ``last_frames`` frames).
 
     In tracking mode every frame is still run through the model (tracking needs the history); only the
-    kept frames are returned. In still mode only the kept frames are processed.
+    kept frames are returned. In still mode only the kept frames are processed. ``shrink`` < 1: each
+    frame as seen from farther away (:func:`shrink_frame`) before MediaPipe sees it.
     """
     if last_frames is not None and last_frames < 1:
         raise ValueError(f"last_frames must be at least 1, got {last_frames}")
@@ -251,7 +271,7 @@ def extract_video(
         for index, (timestamp, rgb) in enumerate(decoded):
             if mode == "still" and index < keep_from:
                 continue
-            result = extractor.process(rgb)
+            result = extractor.process(shrink_frame(rgb, shrink))
             if index >= keep_from:
                 frames.append(result)
                 timestamps.append(timestamp)

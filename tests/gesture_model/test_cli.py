@@ -65,3 +65,5 @@ def test_errors_exit_2_with_a_message(small_iri: Path, tmp_path: Path, capsys: p
     assert main(["train", "--data", str(small_iri), "--task", "static", "--preset", "paper",
                  "--out", str(tmp_path / "c.pt"), "--subjects", "S42"]) == 2
     assert "S42" in capsys.readouterr().err
+    assert main(["imitate-distance", str(tmp_path), str(tmp_path / "far"), "--quiet"]) == 2
+    assert "no subject folders" in capsys.readouterr().err

@@ -107,3 +107,46 @@ def test_extract_a_folder_of_labelled_videos(tmp_path: Path, iri_root: Path, nee
     assert extracted.shape == stored.shape
     # MediaPipe Pose on the video reproduces the landmarks the authors stored.
     assert np.abs(extracted[:, :25, :2] - stored[:, :25, :2]).mean() < 0.02
+
+
+def test_a_shrunk_frame_keeps_its_size_and_puts_the_picture_in_the_middle() -> None:
+    from gesture_model.landmarks import shrink_frame
+
+    frame = np.full((48, 64, 3), 10, np.uint8)
+    frame[:24, :32] = 250  # the top-left quarter bright: the median colour stays 10
+    small = shrink_frame(frame, 0.5)
+    assert small.shape == frame.shape and small.dtype == np.uint8
+    assert (small[12:24, 16:32] == 250).all()  # the bright quarter, halved, sits a quarter in
+    assert (small[:12] == 10).all() and (small[:, :16] == 10).all() and (small[24:36, 32:48] == 10).all()
+    assert shrink_frame(frame, 1.0) is frame
+    for scale in (0.0, 1.5):
+        with pytest.raises(ValueError, match="scale"):
+            shrink_frame(frame, scale)
+
+
+@pytest.mark.dataset
+def test_imitated_clips_keep_their_person_and_say_what_they_were_made_from(
+    tmp_path: Path, iri_root: Path, needs_mediapipe: None
+) -> None:
+    from gesture_model.datasets import imitate_distance
+
+    source = tmp_path / "iri" / "S6"  # one static clip filmed at 4 m and one at 1 m, as the upstream layout has them
+    for folder, suffix in (("3Djoints", ".npy"), ("videos", ".avi")):
+        (source / folder).mkdir(parents=True)
+        for stem in ("stop_2_4m_full", "stop_1_1m_upper"):
+            (source / folder / f"{stem}{suffix}").symlink_to(iri_root / "S6" / folder / f"{stem}{suffix}")
+    dataset = imitate_distance(tmp_path / "iri", tmp_path / "out", hand_frames=3, workers=1, progress=False)
+    assert GestureDataset.load(tmp_path / "out").manifest.equals(dataset.manifest)
+    assert dataset.info["imitated"] == {"from_m": 4, "to_m": 6, "shrink": pytest.approx(4 / 6), "left_out": 0}
+    row = dataset.manifest.iloc[0]
+    assert len(dataset) == 1  # the 1 m clip shows the upper body only: not a 6 m picture
+    assert (row["clip_id"], row["subject"], row["gesture"], row["distance_m"], row["n_frames"]) == (
+        "S6-static-stop_2_4m_full~6m", "S6", "stop", 6, 3)
+    assert "shrunk" in row["source"] and "4 m as 6 m" in row["source"]
+    clip = dataset.clip(row["clip_id"])
+    assert clip.pose.shape == (3, 33, 4) and clip.hands is not None and clip.hands.shape == (3, 2, 21, 3)
+    assert clip.hands_detected is not None and clip.hands_detected.any()  # the raised hand, a third smaller
+    with pytest.raises(ValueError, match="no videos filmed at 5 m"):
+        imitate_distance(tmp_path / "iri", tmp_path / "none", from_m=5, to_m=6, progress=False)
+    with pytest.raises(ValueError, match="shrink factor"):
+        imitate_distance(tmp_path / "iri", tmp_path / "none", from_m=6, to_m=4, progress=False)
