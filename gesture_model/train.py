@@ -71,19 +71,6 @@ def _optimizer(model: nn.Module, config: TrainConfig) -> torch.optim.Optimizer:
                              weight_decay=config.weight_decay, foreach=True)
 
 
-# Architectures that convolve a (B, T, D) batch as (B, D, T): the trainer hands them the batch as a
-# (B, T, D) view of a (B, D, T) array, which the convolution reads in place; a (B, T, D) array would be
-# copied into that layout in the forward pass and again in the backward pass of every step. The values,
-# and so the trained weights and every result, are the same bit for bit (only the memory layout differs).
-STEPS_LAST = ("temporal_cnn",)
-
-
-def steps_last(x: torch.Tensor, architecture: str) -> torch.Tensor:
-    """A padded batch ``(B, T, D)`` as the model of ``architecture`` reads it best: for :data:`STEPS_LAST`,
-    the same values as a view of a ``(B, D, T)`` tensor."""
-    return x.transpose(1, 2).contiguous().transpose(1, 2) if architecture in STEPS_LAST else x
-
-
 def forward(model: nn.Module, architecture: str, x: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
     if architecture in ("temporal_cnn", "temporal_gru"):
         return model(x, mask)
@@ -152,7 +139,7 @@ class _Trainer:
                 padded, mask = pad_arrays(chosen)
                 distances = data.distances[batch] if data.distances is not None else None
                 x = torch.from_numpy(self.augmenter.augment(padded, mask, distances))
-                self._step(steps_last(x, self.preset.architecture), y, torch.from_numpy(mask))
+                self._step(x, y, torch.from_numpy(mask))
 
     @torch.no_grad()
     def clip_logits(self, data: StaticData | SequenceData) -> torch.Tensor:
@@ -177,7 +164,7 @@ def clip_logits(model: nn.Module, architecture: str, data: StaticData | Sequence
     views = [test_views(sequence, spec) for sequence in sequences]
     owner = torch.tensor([number for number, clip_views in enumerate(views) for _ in clip_views])
     x, mask = pad([view for clip_views in views for view in clip_views])
-    logits = forward(model, architecture, steps_last(x, architecture), mask)
+    logits = forward(model, architecture, x, mask)
     sums = torch.zeros(len(sequences), logits.shape[1], dtype=logits.dtype).index_add_(0, owner, logits)
     return sums / torch.bincount(owner, minlength=len(sequences)).clamp(min=1)[:, None].to(logits.dtype)
 

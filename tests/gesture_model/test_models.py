@@ -51,6 +51,33 @@ def test_temporal_cnn_ignores_padding() -> None:
     assert model(torch.randn(4, 20, 6)).shape == (4, 3)
 
 
+def test_one_step_kernels_compute_what_the_convolution_computes() -> None:
+    """A kernel of one step runs as linear layers on (B, T, D) (the dynamic `best` preset); it must be
+    the same network: the same weights give the same logits as the convolution body, and dropout in
+    training keeps about 1 - p of the units, scaled by 1 / (1 - p)."""
+    torch.manual_seed(0)
+    model = TemporalCNN(TemporalCNNConfig(input_dim=6, n_classes=3, channels=(16, 8), kernel_size=1, dropout=0.25,
+                                          standardize=True)).eval()
+    x, mask = torch.randn(4, 10, 6), torch.ones(4, 10, dtype=torch.bool)
+    mask[0, 7:] = False
+    assert model.standardizer is not None
+    steps = model.standardizer(x) * mask.unsqueeze(-1)
+    hidden = model.body(steps.transpose(1, 2))  # the convolutions, (B, C, T)
+    weights = mask.unsqueeze(1).float()
+    pooled = torch.cat([(hidden * weights).sum(2) / weights.sum(2),
+                        hidden.masked_fill(weights == 0, float("-inf")).amax(2)], dim=1)
+    assert torch.allclose(model(x, mask), model.head(pooled), atol=1e-5)
+    assert torch.allclose(model(x), model(x, torch.ones(4, 10, dtype=torch.bool)), atol=1e-6)
+
+    # Dropout alone in the body: over 2000 steps of ones, the mean is about 1 and the max 1 / (1 - p).
+    only_dropout = TemporalCNN(TemporalCNNConfig(input_dim=16, n_classes=3, channels=(16,), kernel_size=1))
+    only_dropout.body, only_dropout.head = torch.nn.Sequential(torch.nn.Dropout(0.25)), torch.nn.Identity()
+    pooled_train = only_dropout.train()(torch.ones(1, 2000, 16))
+    assert abs(float(pooled_train[0, :16].mean()) - 1.0) < 0.05
+    assert torch.allclose(pooled_train[0, 16:], torch.full((16,), 1 / 0.75))
+    assert torch.equal(only_dropout.eval()(torch.ones(1, 5, 16)), torch.ones(1, 32))  # no dropout in eval
+
+
 def test_ensemble_averages_member_logits() -> None:
     members = [MLPClassifier(MLPConfig(input_dim=4, n_classes=3, hidden=(5,))) for _ in range(3)]
     ensemble = Ensemble(members).eval()

@@ -212,5 +212,13 @@ def test_test_time_crops_agree_between_training_code_and_predictor(dynamic_model
     direct, deployed = predict_clips(cropped, clips), predict_clips_with(predictor, clips)
     assert [r["predicted"] for r in direct] == [r["predicted"] for r in deployed]
     np.testing.assert_allclose([r["confidence"] for r in direct], [r["confidence"] for r in deployed], atol=1e-5)
-    plain = predict_clips(dynamic_model, clips)
-    assert not np.allclose([r["confidence"] for r in plain], [r["confidence"] for r in direct])
+    # The crops are other views than the plain window: the logits differ (the tiny model's confidences
+    # may all be about 1, so they are compared before the softmax).
+    from gesture_model.samples import build_data
+    from gesture_model.train import clip_logits
+
+    data = build_data(clips, dynamic_model.preset, training=False)
+    arch = dynamic_model.preset.architecture
+    plain = clip_logits(dynamic_model.model, arch, data, dynamic_model.preset.features)
+    with_crops = clip_logits(cropped.model, arch, data, spec)
+    assert not torch.allclose(plain, with_crops, atol=1e-3)
