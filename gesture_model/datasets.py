@@ -30,12 +30,15 @@ from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import pandas as pd
 
 from gesture_model.iri import load_landmark_pickle, parse_clip_name
+
+if TYPE_CHECKING:
+    from gesture_model.landmarks import LandmarkSequence
 
 FORMAT_NAME = "gesture-model-dataset"
 FORMAT_VERSION = 1
@@ -357,16 +360,14 @@ class ImitationJob:
     last_frames: int  # 0: every frame (dynamic clips, tracking mode)
 
 
-def _imitated_clip(job: ImitationJob) -> tuple[dict[str, Any], np.ndarray, np.ndarray, np.ndarray] | None:
-    """Pose and hands of one clip's video with every frame shrunk; None when nobody is found in it."""
+def _imitated_clip(job: ImitationJob) -> tuple[dict[str, Any], LandmarkSequence] | None:
+    """Landmarks of one clip's video with every frame shrunk; None when nobody is found in it."""
     from gesture_model.landmarks import extract_video
 
     mode = "still" if job.last_frames else "tracking"  # as import_iri extracts each kind's hands
     sequence = extract_video(job.entry["_video"], mode=mode, hands=True, last_frames=job.last_frames or None,
                              shrink=job.shrink)
-    if not sequence.detected.any() or sequence.hands is None or sequence.hands_detected is None:
-        return None
-    return job.entry, fill_undetected(sequence.pose, sequence.detected), sequence.hands, sequence.hands_detected
+    return (job.entry, sequence) if sequence.detected.any() else None
 
 
 def imitate_distance(
@@ -404,19 +405,16 @@ def imitate_distance(
     require_mediapipe()
     jobs = [ImitationJob(e, scale, hand_frames if e["kind"] == "static" else 0) for e in entries]
     jobs.sort(key=lambda job: job.last_frames)  # the long dynamic clips first, so the workers finish together
-    workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
-    context = multiprocessing.get_context("spawn")  # as _extract_hands: no fork of a MediaPipe process
-    with ProcessPoolExecutor(max_workers=workers, initializer=_hand_worker_init, mp_context=context) as pool:
-        found = [r for r in _progress(pool.map(_imitated_clip, jobs), progress, "imitated clips", total=len(jobs))
-                 if r is not None]
+    found = [r for r in _map_in_workers(_imitated_clip, jobs, workers, progress, "imitated clips") if r is not None]
     rows, pose, hands, detected = [], {}, {}, {}
-    for entry, clip_pose, clip_hands, clip_detected in found:
+    for entry, sequence in found:
         clip_id = f"{entry['clip_id']}~{to_m}m"
-        fps = _video_fps_or_zero(entry["_video"])
         rows.append({k: v for k, v in entry.items() if not k.startswith("_")} | {
-            "clip_id": clip_id, "distance_m": to_m, "n_frames": len(clip_pose), "fps": fps,
+            "clip_id": clip_id, "distance_m": to_m, "n_frames": len(sequence), "fps": sequence.fps,
             "source": f"{entry['source']} (video shrunk x{scale:.3g}: {from_m} m as {to_m} m)"})
-        pose[clip_id], hands[clip_id], detected[clip_id] = clip_pose, clip_hands, clip_detected
+        assert sequence.hands is not None and sequence.hands_detected is not None  # extracted with hands=True
+        pose[clip_id] = fill_undetected(sequence.pose, sequence.detected)
+        hands[clip_id], detected[clip_id] = sequence.hands, sequence.hands_detected
     info = {"source": "BodyGestureDataset (IRI), distance imitated", "image_size": [640, 480],
             "pose": f"extracted from shrunk video (x{scale:.3g})", "imitated": {"from_m": from_m, "to_m": to_m,
                                                                             "shrink": scale, "left_out": len(jobs) - len(found)},
@@ -507,22 +505,22 @@ def _extract_hands(jobs: list[HandJob], workers: int | None, progress: bool) -> 
     from gesture_model.landmarks import require_mediapipe
 
     require_mediapipe()
-    workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
     # Longest clips first so that the two workers finish together.
     jobs = sorted(jobs, key=lambda job: -(job.last_frames or job.n_frames))
-    results: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    outputs = _map_in_workers(_hands_of_clip, jobs, workers, progress, "hand landmarks")
+    return {clip_id: (hands, detected) for clip_id, hands, detected in outputs}
+
+
+def _map_in_workers(function: Callable[[Any], Any], jobs: Sequence[Any], workers: int | None, progress: bool,
+                    description: str) -> list[Any]:
+    """``function`` of each job, in order, on up to ``workers`` processes (default: CPUs; one: here)."""
+    workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
     if workers == 1:
-        outputs: Iterable[tuple[str, np.ndarray, np.ndarray]] = map(_hands_of_clip, jobs)
-        for clip_id, hands, detected in _progress(outputs, progress, "hand landmarks", total=len(jobs)):
-            results[clip_id] = (hands, detected)
-        return results
+        return list(_progress(map(function, jobs), progress, description, total=len(jobs)))
     # Spawned, not forked: a fork of a process that already runs MediaPipe (or PyTorch threads) can crash.
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, initializer=_hand_worker_init, mp_context=context) as pool:
-        outputs = pool.map(_hands_of_clip, jobs)
-        for clip_id, hands, detected in _progress(outputs, progress, "hand landmarks", total=len(jobs)):
-            results[clip_id] = (hands, detected)
-    return results
+        return list(_progress(pool.map(function, jobs), progress, description, total=len(jobs)))
 
 
 def _progress(items: Iterable[Any], enabled: bool, description: str, total: int | None = None) -> Iterable[Any]:

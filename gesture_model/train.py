@@ -138,8 +138,7 @@ class _Trainer:
             else:
                 padded, mask = pad_arrays(chosen)
                 distances = data.distances[batch] if data.distances is not None else None
-                x = torch.from_numpy(self.augmenter.augment(padded, mask, distances))
-                self._step(x, y, torch.from_numpy(mask))
+                self._step(torch.from_numpy(self.augmenter.augment(padded, mask, distances)), y, torch.from_numpy(mask))
 
     @torch.no_grad()
     def clip_logits(self, data: StaticData | SequenceData) -> torch.Tensor:
