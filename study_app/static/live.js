@@ -69,7 +69,7 @@ async function onMessage(e) {
   if (msg.type === "status") { render(msg.status); return; }
   if (msg.type !== "frame") return;
   live.frames += 1;
-  live.lastFrame = { seq: msg.seq, fps: msg.fps, processed: msg.processed, dropped: msg.dropped, pose: !!msg.pose };
+  live.lastFrame = { seq: msg.seq, mono_ns: msg.mono_ns, fps: msg.fps, processed: msg.processed, dropped: msg.dropped, pose: !!msg.pose };
   const image = msg.jpeg ? await jpegImage(msg.jpeg) : null;
   drawFrame($("live-canvas"), image, msg.pose);
   const p = msg.prediction;

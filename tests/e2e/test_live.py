@@ -40,8 +40,10 @@ def model_server(tmp_path: Path, left_clip: Path, monkeypatch: pytest.MonkeyPatc
     # The clip plays so that every frame is classified: a loaded machine dropping frames (a camera's
     # latest-frame-wins) changes which frames the briefly trained model sees, and its few `yes` frames
     # as the arm rises can then come in a row. tests/live covers dropping; this test covers the console.
+    # Frames are stamped when offered (the static model and the hold count frames, not seconds): the
+    # export matches the wizard's decision, stamped by the server, to the frames around it.
     monkeypatch.setattr("study_app.live.manager.source_from_spec",
-                        lambda spec, video_speed=1.0: EveryFrameVideo(spec))
+                        lambda spec, video_speed=1.0: EveryFrameVideo(spec, clock="wall"))
     with make_server(tmp_path, gesture_static_checkpoint=checkpoint, camera=str(left_clip)) as live:
         yield live
 

@@ -61,6 +61,26 @@ def wait_idle(page: Any, results: int) -> None:
     page.wait_for_function("() => document.querySelector('[data-robot=running_command]').textContent === 'idle'")
 
 
+def press_until(page: Any, key: str, selector: str) -> None:
+    """Press `key` until `selector` is on the page. A loaded machine can stall the browser for over a
+    second; the console's heartbeat then calls the link silent until it reads the server's next
+    message, and a key pressed meanwhile sends nothing and says so (the toast of cause "link"). The
+    wizard presses again once the link is live, as this does, twice at most."""
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
+    for _ in range(3):
+        page.keyboard.press(key)
+        try:
+            page.wait_for_selector(f"{selector}, #wz-toast[data-cause='link']:not([hidden])")
+        except PlaywrightTimeout:
+            toast = page.locator("#wz-toast-text").inner_text() if page.locator("#wz-toast").is_visible() else ""
+            raise AssertionError(f"{key!r} did not bring {selector} (the console's toast: {toast!r})") from None
+        if page.locator(selector).count():
+            return
+        page.wait_for_selector('#wz-link[data-state="live"]')
+    raise AssertionError(f"{key!r} was not sent: the link went silent at each of three presses")
+
+
 def test_wizard_runs_a_gestures_block_and_observer_matches(browser: Any, server: LiveServer,
                                                             artifacts: Path) -> None:
     slug, code, period, block_id = setup_study_block(server, "gestures")

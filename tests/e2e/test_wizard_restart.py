@@ -13,7 +13,7 @@ from support import LiveServer, free_port
 from study_app.config import Settings
 from study_app.studies.models import Block
 
-from .test_wizard_console import browser_login, setup_study_block, wait_idle
+from .test_wizard_console import browser_login, press_until, setup_study_block, wait_idle
 
 
 class PinnedServer(LiveServer):
@@ -59,10 +59,8 @@ def test_console_carries_on_after_a_server_restart(browser: Any, tmp_path: Path,
         timer = wizard.locator("#wz-timer").inner_text()
         assert timer != "0:00.0"  # counted from the trial's start in the database
         assert wizard.locator('#wz-log li[data-type="command.result"]').count() == 1
-        wizard.keyboard.press("c")
-        wizard.wait_for_selector('#wz-trials li[data-position="1"][data-status="completed"]')
-        wizard.keyboard.press("n")
-        wizard.wait_for_selector('#wz-trials li[data-position="2"][data-status="running"]')
+        press_until(wizard, "c", '#wz-trials li[data-position="1"][data-status="completed"]')
+        press_until(wizard, "n", '#wz-trials li[data-position="2"][data-status="running"]')
         wizard.screenshot(path=str(artifacts / "wizard-after-restart.png"), full_page=True)
         with second.app.state.session_factory() as db:
             block = db.scalars(select(Block).where(Block.id == block_id)).one()

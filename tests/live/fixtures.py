@@ -46,15 +46,28 @@ def train_static_checkpoint(iri_root: Path, folder: Path) -> Path:
 class EveryFrameVideo(VideoFileSource):
     """A clip played as the camera that never gets ahead of the pipeline: each frame is offered once the
     previous one was taken. A loaded machine then changes how long the clip takes, never which frames
-    are classified (a real camera's latest-frame-wins drops, timed by the wall clock, would). Frames are
-    stamped with the clip's own time, so the predictor's time window holds the same frames however
-    slowly a busy machine processes them."""
+    are classified (a real camera's latest-frame-wins drops, timed by the wall clock, would).
 
-    _start_ns: int | None = None
+    `clock="clip"` stamps frames with the clip's own time, so the predictor's time window holds the
+    same frames however slowly a busy machine processes them. `clock="wall"` stamps each frame when it
+    is offered, as a camera that queues instead of dropping would: the frames' times then agree with
+    the server's own (a suggestion, the wizard's decision, a command), which the export and the review
+    page match frames to; only this clock can `loop`."""
+
+    def __init__(self, path: str | Path, *, clock: str = "clip", loop: bool = False) -> None:
+        if clock not in ("clip", "wall"):
+            raise ValueError(f"clock is 'clip' or 'wall', not {clock!r}")
+        if loop and clock == "clip":
+            raise ValueError("a looping clip has no single clip time: loop with clock='wall'")
+        super().__init__(path, loop=loop)
+        self.clock = clock
+        self._start_ns: int | None = None
 
     def _push(self, *, source_time_s: float | None = None, **frame: Any) -> Frame:
         while not self.slot.wait_empty(0.5) and not self._stop.is_set():
             pass
+        if self.clock == "wall":
+            return super()._push(source_time_s=source_time_s, **frame)
         assert source_time_s is not None, "a video file's frames carry their time in the clip"
         if self._start_ns is None:
             self._start_ns = time.monotonic_ns()
