@@ -32,8 +32,11 @@ export class Timeline {
     this.canvas = canvas; this.start = start; this.end = end;
     this.onSeek = onSeek; this.onSelect = onSelect; this.onView = onView;
     this.tracks = []; this.cursor = start; this.marks = {}; this.selected = null;
-    this.viewStart = start; this.viewEnd = Math.max(end, start + MIN_SPAN_NS);
     this._wire();
+    // Opens on the whole block as the fit button shows it, the widest view zooming out gives: zooming
+    // in and out again comes back here (an unpadded start did not when zooming in stopped at the
+    // closest zoom).
+    this.fit();
   }
 
   get span() { return this.viewEnd - this.viewStart; }

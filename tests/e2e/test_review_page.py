@@ -197,6 +197,8 @@ def test_review_page_steps_seeks_and_annotates(browser: Any, server: LiveServer,
     page.keyboard.press("Shift+ArrowRight")
     page.wait_for_function("t => window.reviewPage.t === t", arg=following["mono_ns"])
     assert page.locator("#rv-near-list li.current").get_attribute("data-type") == following["type"]
+    if recording["first_ns"] <= following["mono_ns"] <= recording["last_ns"]:
+        frame_index(page)  # its frame on the screen: that seek's time is in before the count below starts
 
     # 30 seeks over the recording each show their frame (how fast: benchmarks/review_seek.py; the
     # issue's p99 under 200 ms is a figure measured there, not a timed test).
@@ -372,6 +374,12 @@ def test_a_block_without_video_reviews_its_events(browser: Any, tmp_path: Path) 
         assert "no video recording" in wizard.locator("#rv-novideo").inner_text()
         assert wizard.locator("#rv-frame").inner_text() == "no frame"
         wizard.locator("#rv-tracks").focus()
+        # A short block: zooming in stops at the closest zoom, and zooming out again comes back to the
+        # view the page opened on (each key's zoom is applied before its keypress returns).
+        whole = wizard.locator("#rv-zoom-level").inner_text()
+        wizard.keyboard.press("+")
+        wizard.keyboard.press("-")
+        assert wizard.locator("#rv-zoom-level").inner_text() == whole
         wizard.wait_for_selector("#rv-near-list li.current[data-type='block.started']")  # the cursor starts there
         for following in ("trial.started", "command.issued"):
             # Event by event until the cursor is on it: on a loaded machine the console may log an event of
