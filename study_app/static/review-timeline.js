@@ -35,8 +35,8 @@ export class Timeline {
     this._wire();
     // Opens on the whole block as the fit button shows it, the widest view zooming out gives: zooming
     // in and out again comes back here (an unpadded start did not when zooming in stopped at the
-    // closest zoom).
-    this.fit();
+    // closest zoom). Quietly: the page asks for its first events itself, not for the whole block.
+    this.fit({ notify: false });
   }
 
   get span() { return this.viewEnd - this.viewStart; }
@@ -47,14 +47,14 @@ export class Timeline {
 
   tOf(x) { return this.viewStart + ((x - GUTTER) / (this.width - GUTTER)) * this.span; }
 
-  setView(a, b) {
+  setView(a, b, { notify = true } = {}) {
     const full = Math.max(this.end - this.start, MIN_SPAN_NS);
     let span = Math.min(Math.max(b - a, MIN_SPAN_NS), full * 1.02);
     const pad = full * 0.01;
     a = Math.max(this.start - pad, Math.min(a, this.end + pad - span));
     span = Math.min(span, this.end + pad - a);
     this.viewStart = a; this.viewEnd = a + span;
-    this.onView(this);
+    if (notify) this.onView(this);
   }
 
   zoom(factor, anchor = this.cursor) {
@@ -64,7 +64,7 @@ export class Timeline {
     this.setView(anchor - f * span, anchor - f * span + span);
   }
 
-  fit() { const pad = (this.end - this.start) * 0.01; this.setView(this.start - pad, this.end + pad); }
+  fit(options) { const pad = (this.end - this.start) * 0.01; this.setView(this.start - pad, this.end + pad, options); }
 
   scroll(fraction) { this.setView(this.viewStart + fraction * this.span, this.viewEnd + fraction * this.span); }
 

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from playwright.sync_api import TimeoutError as PlaywrightTimeout
 from sqlalchemy import select
 from support import PASSWORD, LiveServer, join_study, live_server_on, make_user
 
@@ -66,8 +67,6 @@ def press_until(page: Any, key: str, selector: str) -> None:
     second; the console's heartbeat then calls the link silent until it reads the server's next
     message, and a key pressed meanwhile sends nothing and says so (the toast of cause "link"). The
     wizard presses again once the link is live, as this does, twice at most."""
-    from playwright.sync_api import TimeoutError as PlaywrightTimeout
-
     for _ in range(3):
         page.keyboard.press(key)
         try:
